@@ -1,0 +1,130 @@
+"""The command line: ``python -m lab simulate EXPERIMENT --out RUN.csv [...]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import typing
+from dataclasses import replace
+from pathlib import Path
+
+from lab.errors import LabError
+from lab.sim import experiments as ex
+
+BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error and exit status 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _convert(key: str, text: str, kind) -> object:
+    kind = {"float": float, "int": int, "bool": bool, "str": str}.get(kind, kind)
+    if kind is bool:
+        if text.lower() not in BOOL_WORDS:
+            raise ValueError(f"--set {key}={text}: expected true or false")
+        return BOOL_WORDS[text.lower()]
+    try:
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"--set {key}={text}: expected {kind.__name__}") from None
+
+
+def apply_sets(pairs: list[str], *settings):
+    """Apply KEY=VALUE pairs to whichever settings dataclass has the field; return new settings."""
+    out = list(settings)
+    for pair in pairs:
+        key, eq, text = pair.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--set {pair!r}: expected KEY=VALUE")
+        for n, s in enumerate(out):
+            kinds = ex.settings_fields(type(s))
+            if key in kinds:
+                out[n] = replace(s, **{key: _convert(key, text, kinds[key])})
+                break
+        else:
+            valid = sorted(k for s in out for k in ex.settings_fields(type(s)))
+            raise ValueError(f"--set {key}: unknown key; valid keys: {', '.join(valid)}")
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m lab", description="pneumatic-lab: simulate the Bobrow & McDonell pneumatic 3R arm.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    keys = "; ".join(
+        f"{name}: {', '.join(ex.settings_fields(cls))}" for name, cls in [("plant", ex.PlantSettings)] + list(ex.EXPERIMENT_SETTINGS.items())
+    )
+    sim = sub.add_parser(
+        "simulate",
+        help="simulate an experiment and write a run (CSV + JSON sidecar, LOG_FORMAT.md)",
+        description="Simulate one experiment of the arm and write a run in LOG_FORMAT.md: RUN.csv and RUN.json beside it.",
+        epilog=f"Keys for --set, by group: {keys}.",
+    )
+    sim.add_argument("experiment", choices=sorted(ex.EXPERIMENT_SETTINGS), metavar="EXPERIMENT", help="one of: %(choices)s")
+    sim.add_argument("--out", required=True, type=Path, metavar="RUN.csv", help="the run's CSV file; the sidecar RUN.json is written beside it")
+    sim.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds (default: the experiment's)")
+    sim.add_argument(
+        "--controller",
+        choices=sorted(ex.TORQUE_CONTROLLERS),
+        metavar="NAME",
+        help="torque loop for torque_sine: %(choices)s (default nonlinear); valve tests hold a constant current",
+    )
+    sim.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
+    sim.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a setting, e.g. --set frequency_hz=5 --set valve_dynamics=true (repeatable; keys below)",
+    )
+    return parser
+
+
+def cmd_simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from lab.logs import write_run
+
+    if args.out.suffix != ".csv":
+        parser.error(f"--out {args.out}: the run file must end in .csv")
+    if not args.out.parent.is_dir():
+        parser.error(f"--out {args.out}: directory {args.out.parent} does not exist")
+    settings = ex.EXPERIMENT_SETTINGS[args.experiment]()
+    if args.duration is not None:
+        if not args.duration > 0:
+            parser.error(f"--duration {args.duration}: must be positive")
+        settings = replace(settings, duration_s=args.duration)
+    if args.controller is not None and args.experiment != "torque_sine":
+        parser.error(f"--controller applies to torque_sine, not {args.experiment}")
+    try:
+        plant, settings = apply_sets(args.set, ex.PlantSettings(), settings)
+    except ValueError as e:
+        parser.error(str(e))
+    try:
+        if args.experiment == "torque_sine":
+            result, meta = ex.run_torque_sine(settings, plant, args.controller or "nonlinear", args.seed)
+        else:
+            result, meta = ex.run_valve_test(args.experiment, settings, plant, args.seed)
+    except ValueError as e:
+        parser.error(str(e))
+    write_run(args.out, result.columns, meta)
+    n = len(result.columns["t"])
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {n} samples at {plant.rate_hz:g} Hz, {result.n_substeps} RK4 steps per tick")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return cmd_simulate(args, parser._subparsers._group_actions[0].choices["simulate"])  # type: ignore[union-attr]
+    except LabError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

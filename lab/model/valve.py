@@ -1,0 +1,177 @@
+"""Servovalve flow: the orifice law (14), the fitted surfaces (15)-(16), the port logic and
+the back-solve of the current (MODEL.md §4.2-4.4).
+
+Flows are enthalpy flows ``u = cp T_s mdot`` in watts (the paper's "internal energy flow"),
+positive into the chamber. Currents are in mA, pressures absolute in Pa. Scalar functions
+on plain floats: they run inside the plant's derivative.
+"""
+
+from __future__ import annotations
+
+import math
+
+from lab.params import AirParams, Poly, ValveParams
+
+#: The plant extends the surfaces this fraction of (P_s - P_atm) beyond the band, then clamps (§8.3).
+PLANT_EXTENSION = 0.10
+
+
+def current_shape(s: float, gamma: float) -> float:
+    """h(s) = (1+gamma) s - gamma s^2, with s = |i|/i_max (ROBOT_SPEC.md)."""
+    return ((1.0 + gamma) - gamma * s) * s
+
+
+def _poly(c: Poly, p: float) -> float:
+    return c[0] + (c[1] + c[2] * p) * p
+
+
+def fill_factor_w(c: Poly, p_pa: float, ps_pa: float, ps0_pa: float) -> float:
+    """Full-current fill flow of (15) at supply ``ps_pa``: ps/ps0 * poly(p ps0/ps) [W]."""
+    r = ps_pa / ps0_pa
+    return r * _poly(c, p_pa / r)
+
+
+def exhaust_factor_w(c: Poly, p_pa: float) -> float:
+    """Full-current exhaust flow of (16) [W] (positive out of the chamber)."""
+    return _poly(c, p_pa)
+
+
+def port_factors_w(
+    valve: ValveParams, opens_a: bool, pa_pa: float, pb_pa: float, ps_pa: float, p_lo_pa: float, p_hi_pa: float
+) -> tuple[float, float]:
+    """Full-current flows (W, h = 1) of the two paths a current of one sign opens: the port logic.
+
+    ``opens_a`` (i > 0): supply -> A, B -> exhaust; else A -> exhaust, supply -> B.
+    Pressures are clamped to ``[p_lo_pa, p_hi_pa]`` before evaluating the polynomials.
+    Returns (into A, out of B) for ``opens_a``, else (out of A, into B), both signed so that
+    a positive value is the path's nominal direction.
+    """
+    pa = p_lo_pa if pa_pa < p_lo_pa else (p_hi_pa if pa_pa > p_hi_pa else pa_pa)
+    pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
+    r = ps_pa / valve.p_supply_nominal_pa  # fill paths: ps/ps0 * poly(p ps0/ps), as fill_factor_w
+    if opens_a:
+        c, e, x = valve.fill_a_w, valve.exhaust_b_w, pa / r
+        return r * (c[0] + (c[1] + c[2] * x) * x), e[0] + (e[1] + e[2] * pb) * pb
+    c, e, x = valve.fill_b_w, valve.exhaust_a_w, pb / r
+    return e[0] + (e[1] + e[2] * pa) * pa, r * (c[0] + (c[1] + c[2] * x) * x)
+
+
+def chamber_flows_w(
+    valve: ValveParams, i_ma: float, pa_pa: float, pb_pa: float, ps_pa: float, p_lo_pa: float, p_hi_pa: float
+) -> tuple[float, float]:
+    """Enthalpy flows (u_a, u_b) into chambers A and B [W], Eqs. (15)-(16) with the port logic.
+
+    i > 0: A fills, B exhausts; i < 0: A exhausts, B fills; i = 0: no flow. ``s = |i|/i_max``
+    is not clipped here: the current limit is the caller's (plant option / controller).
+    Written flat (it runs four times per joint per RK4 step); equal to :func:`port_factors_w`
+    times h(s), which the tests check.
+    """
+    if i_ma == 0.0:
+        return 0.0, 0.0
+    pa = p_lo_pa if pa_pa < p_lo_pa else (p_hi_pa if pa_pa > p_hi_pa else pa_pa)
+    pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
+    r = ps_pa / valve.p_supply_nominal_pa
+    if i_ma > 0.0:
+        s = i_ma / valve.i_max_ma
+        h = ((1.0 + valve.gamma) - valve.gamma * s) * s
+        c, e = valve.fill_a_w, valve.exhaust_b_w
+        x = pa / r
+        return h * r * (c[0] + (c[1] + c[2] * x) * x), -h * (e[0] + (e[1] + e[2] * pb) * pb)
+    s = -i_ma / valve.i_max_ma
+    h = ((1.0 + valve.gamma) - valve.gamma * s) * s
+    c, e = valve.fill_b_w, valve.exhaust_a_w
+    x = pb / r
+    return -h * (e[0] + (e[1] + e[2] * pa) * pa), h * r * (c[0] + (c[1] + c[2] * x) * x)
+
+
+def plant_band_pa(air: AirParams, ps_pa: float) -> tuple[float, float]:
+    """Pressure band over which the plant evaluates the surfaces: [P_atm, P_s] widened 10 % (§8.3)."""
+    ext = PLANT_EXTENSION * (ps_pa - air.p_atm_pa)
+    return air.p_atm_pa - ext, ps_pa + ext
+
+
+def back_solve_current_ma(
+    valve: ValveParams,
+    g_desired: float,
+    kappa_m3: float,
+    va_m3: float,
+    vb_m3: float,
+    pa_pa: float,
+    pb_pa: float,
+    ps_pa: float,
+    s_max: float = 1.0,
+) -> float:
+    """The current that makes the valve term g of (11) equal ``g_desired`` [N m/s] (MODEL.md §4.4).
+
+    ``kappa_m3 = (k-1) r A``. Pressures are clipped to [P_atm, P_s]; the smallest positive root
+    of ``alpha s^2 + beta s - c = 0`` is taken cancellation-free; ``s`` saturates at ``s_max``.
+    Not D/A-quantised (see :func:`dac_quantise_ma`).
+    """
+    opens_a = g_desired >= 0.0
+    fa, fb = port_factors_w(valve, opens_a, pa_pa, pb_pa, ps_pa, valve.p_atm_pa, ps_pa)
+    authority = fa / va_m3 + fb / vb_m3  # W/m^3 at h = 1
+    c = abs(g_desired) / kappa_m3
+    beta = (1.0 + valve.gamma) * authority
+    alpha = -valve.gamma * authority
+    if beta <= 1e-12:
+        s = s_max
+    else:
+        disc = beta * beta + 4.0 * alpha * c
+        s = s_max if disc < 0.0 else 2.0 * c / (beta + math.sqrt(disc))
+    s = min(s, s_max)
+    return s * valve.i_max_ma if opens_a else -s * valve.i_max_ma
+
+
+def dac_quantise_ma(valve: ValveParams, i_ma: float) -> float:
+    """The current the 12-bit mid-tread D/A sends: the nearest code of 20/4095 mA, clipped to +-2047."""
+    step = valve.dac_step_ma
+    code = round(i_ma / step)
+    top = valve.dac_max_code
+    code = top if code > top else (-top if code < -top else code)
+    return code * step
+
+
+# --- The theoretical orifice law (14), the paper's comparison model ----------------------
+
+
+def critical_pressure_ratio(k: float) -> float:
+    """P_cr = (2/(k+1))^(k/(k-1)) = 0.5283 for k = 1.4."""
+    return (2.0 / (k + 1.0)) ** (k / (k - 1.0))
+
+
+def orifice_mass_flow_kg_s(
+    area_m2: float, p_up_pa: float, p_down_pa: float, t_up_k: float, air: AirParams, regularise: float = 1e-3
+) -> float:
+    """Isentropic nozzle mass flow, Eq. (14) [kg/s], bidirectional by the sign of p_up - p_down.
+
+    Choked for ``p_down/p_up <= P_cr``. For ``1 - p_down/p_up < regularise`` the unchoked branch
+    is replaced by its secant to zero flow at equal pressures (its slope is unbounded there).
+    """
+    if p_up_pa < p_down_pa:
+        return -orifice_mass_flow_kg_s(area_m2, p_down_pa, p_up_pa, t_up_k, air, regularise)
+    k, r = air.k, air.r_gas_j_per_kg_k
+    scale = area_m2 * p_up_pa / math.sqrt(t_up_k)
+    ratio = p_down_pa / p_up_pa
+    if ratio <= critical_pressure_ratio(k):
+        return scale * math.sqrt(k / r) * (2.0 / (k + 1.0)) ** ((k + 1.0) / (2.0 * (k - 1.0)))
+
+    def unchoked(x: float) -> float:
+        return math.sqrt(2.0 * k / (r * (k - 1.0))) * math.sqrt(max(x ** (2.0 / k) - x ** ((k + 1.0) / k), 0.0))
+
+    if 1.0 - ratio < regularise:
+        return scale * unchoked(1.0 - regularise) * (1.0 - ratio) / regularise
+    return scale * unchoked(ratio)
+
+
+def orifice_flows_w(
+    area_m2_per_ma: float, i_ma: float, pa_pa: float, pb_pa: float, ps_pa: float, air: AirParams
+) -> tuple[float, float]:
+    """The comparison model: (14) with ``A_e = area_m2_per_ma |i|`` through the same port logic [W]."""
+    ae = area_m2_per_ma * abs(i_ma)
+    cpt = air.cp_j_per_kg_k * air.t_supply_k
+    ts, patm = air.t_supply_k, air.p_atm_pa
+    if i_ma > 0.0:
+        return (cpt * orifice_mass_flow_kg_s(ae, ps_pa, pa_pa, ts, air), -cpt * orifice_mass_flow_kg_s(ae, pb_pa, patm, ts, air))
+    if i_ma < 0.0:
+        return (-cpt * orifice_mass_flow_kg_s(ae, pa_pa, patm, ts, air), cpt * orifice_mass_flow_kg_s(ae, ps_pa, pb_pa, ts, air))
+    return 0.0, 0.0

@@ -1,0 +1,107 @@
+"""The fixed-rate tick loop (MODEL.md §8.2): sample, compute, hold the current, integrate.
+
+At tick k (t_k = k T_c) the sensors read the plant, the policy returns the commanded currents,
+the 12-bit D/A quantises them, and the plant is integrated over [t_k, t_k+1] with the current
+held (ZOH). The integrator never steps across a tick. Row k of the log holds the measurements
+at t_k and the current sent from t_k on, as LOG_FORMAT.md says.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from lab.errors import SimulationDiverged
+from lab.model.valve import dac_quantise_ma
+from lab.params import N_JOINTS
+from lab.sim.plant import Plant, rk4_step
+from lab.sim.sensors import Measurement, Sensors
+
+#: The logged columns of every run, in this order, before the policy's references.
+MEASURED_COLUMNS = ("t", "q1", "q2", "q3", "pa1", "pa2", "pa3", "pb1", "pb2", "pb3", "i1", "i2", "i3", "ps", "fx", "fy", "fz")
+MIN_RATE_HZ, MAX_RATE_HZ = 200.0, 2000.0
+#: The step keeps h * (fastest rate of the dynamics) at or below this (RK4; checked by the benchmark).
+STEP_RATE_PRODUCT = 0.6
+
+#: A policy maps one tick's measurement to (currents [mA], reference values for the log, in the
+#: order of the ``ref_names`` given to :meth:`Simulator.run`).
+Policy = Callable[[Measurement], tuple[list[float], list[float]]]
+
+
+def choose_substeps(plant: Plant, q_rad, rate_hz: float, step_rate_product: float = STEP_RATE_PRODUCT) -> int:
+    """Number of RK4 steps per tick so that h * max_rate <= ``step_rate_product``."""
+    period = 1.0 / rate_hz
+    return max(1, math.ceil(period * plant.max_rate_per_s(q_rad) / step_rate_product))
+
+
+@dataclass
+class SimResult:
+    """What a run produced: log columns (measured), the true states at each tick, warnings."""
+
+    columns: dict[str, np.ndarray]
+    states: np.ndarray  #: true plant state at each tick, shape (n_ticks, n_states)
+    n_substeps: int
+    pressure_warnings: int  #: ticks x chambers more than 2 % outside [P_atm, P_s]
+
+
+class Simulator:
+    """Runs a plant under a policy at ``rate_hz`` with the sensor models applied."""
+
+    def __init__(self, plant: Plant, sensors: Sensors, rate_hz: float = 500.0, n_substeps: int | None = None) -> None:
+        if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+            raise ValueError(f"rate_hz = {rate_hz} outside the allowed {MIN_RATE_HZ:.0f}..{MAX_RATE_HZ:.0f} Hz")
+        self.plant, self.sensors, self.rate_hz = plant, sensors, rate_hz
+        self.n_substeps = n_substeps
+
+    def run(self, x0: list[float], duration_s: float, policy: Policy, ref_names: tuple[str, ...] = ()) -> SimResult:
+        plant = self.plant
+        period = 1.0 / self.rate_hz
+        n_ticks = int(round(duration_s * self.rate_hz))
+        if n_ticks < 2:
+            raise ValueError(f"duration {duration_s} s is shorter than two ticks at {self.rate_hz} Hz")
+        n_sub = self.n_substeps or choose_substeps(plant, x0[0:3], self.rate_hz)
+        h = period / n_sub
+        valves = plant.params.valves
+        table = plant.options.table is not None
+        ps = plant.p_supply_pa
+        x = list(x0)
+        plant.check_state(0.0, x)
+        rows_meas: list[list[float]] = []
+        rows_state: list[list[float]] = []
+        warnings = 0
+        gc_was_enabled = gc.isenabled()
+        gc.disable()  # the loop makes no reference cycles; collections over the growing log cost ~20 %
+        try:
+            for n in range(n_ticks):
+                t = n * period
+                f_env = (-plant.tip_force_n(x[0:3], x[3:6])).tolist() if table else (0.0, 0.0, 0.0)
+                m = self.sensors.measure(t, x, ps, f_env)
+                i_ctrl, ref = policy(m)
+                if not all(map(math.isfinite, i_ctrl)):
+                    raise SimulationDiverged(
+                        f"controller returned a non-finite current {i_ctrl} at t = {t:.4f} s; state: {plant.describe(x)}"
+                    )
+                i_cmd = [dac_quantise_ma(valves[j], i_ctrl[j]) for j in range(N_JOINTS)]
+                rows_meas.append([t, *m.q, *m.pa, *m.pb, *i_cmd, m.ps, *m.f_tip, *ref])
+                rows_state.append(x)
+                x = rk4_step(plant, t, x, i_cmd, h, n_sub)
+                warnings += plant.check_state(t + period, x)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+        if warnings:
+            print(f"warning: a chamber pressure was more than 2 % outside [P_atm, P_s] on {warnings} tick-chambers", file=sys.stderr)
+        data = np.array(rows_meas)
+        if data.shape[1] != len(MEASURED_COLUMNS) + len(ref_names):
+            raise ValueError(f"policy returned {data.shape[1] - len(MEASURED_COLUMNS)} reference values for {ref_names}")
+        names = MEASURED_COLUMNS + tuple(ref_names)
+        columns = {name: np.ascontiguousarray(data[:, c]) for c, name in enumerate(names)}
+        if not table:
+            for name in ("fx", "fy", "fz"):
+                del columns[name]
+        return SimResult(columns, np.array(rows_state), n_sub, warnings)
