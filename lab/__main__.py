@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m lab", description="pneumatic-lab: simulate the Bobrow & McDonell pneumatic 3R arm.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     keys = "; ".join(
-        f"{name}: {', '.join(ex.settings_fields(cls))}" for name, cls in [("plant", ex.PlantSettings)] + list(ex.EXPERIMENT_SETTINGS.items())
+        f"{name}: {', '.join(ex.settings_fields(cls))}"
+        for name, cls in [("plant", ex.PlantSettings)] + list(ex.EXPERIMENT_SETTINGS.items())
     )
     sim = sub.add_parser(
         "simulate",
@@ -64,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=f"Keys for --set, by group: {keys}.",
     )
     sim.add_argument("experiment", choices=sorted(ex.EXPERIMENT_SETTINGS), metavar="EXPERIMENT", help="one of: %(choices)s")
-    sim.add_argument("--out", required=True, type=Path, metavar="RUN.csv", help="the run's CSV file; the sidecar RUN.json is written beside it")
+    sim.add_argument(
+        "--out", required=True, type=Path, metavar="RUN.csv", help="the run's CSV file; the sidecar RUN.json is written beside it"
+    )
     sim.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds (default: the experiment's)")
     sim.add_argument(
         "--controller",
@@ -80,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a setting, e.g. --set frequency_hz=5 --set valve_dynamics=true (repeatable; keys below)",
     )
+    sim.set_defaults(subparser=sim)
     return parser
 
 
@@ -110,7 +114,8 @@ def cmd_simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
         parser.error(str(e))
     write_run(args.out, result.columns, meta)
     n = len(result.columns["t"])
-    print(f"wrote {args.out} and {args.out.with_suffix('.json')}: {n} samples at {plant.rate_hz:g} Hz, {result.n_substeps} RK4 steps per tick")
+    sidecar = args.out.with_suffix(".json")
+    print(f"wrote {args.out} and {sidecar}: {n} samples at {plant.rate_hz:g} Hz, {result.n_substeps} RK4 steps per tick")
     return 0
 
 
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "simulate":
-            return cmd_simulate(args, parser._subparsers._group_actions[0].choices["simulate"])  # type: ignore[union-attr]
+            return cmd_simulate(args, args.subparser)
     except LabError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

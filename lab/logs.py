@@ -45,9 +45,7 @@ import numpy as np
 from lab.errors import LogFormatError
 
 FORMAT = "pneumatic-arm-log/1"
-REQUIRED_COLUMNS: tuple[str, ...] = ("t",) + tuple(
-    f"{name}{j}" for name in ("q", "pa", "pb", "i") for j in (1, 2, 3)
-)
+REQUIRED_COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{name}{j}" for name in ("q", "pa", "pb", "i") for j in (1, 2, 3))
 OPTIONAL_COLUMNS: tuple[str, ...] = (
     ("ps", "fx", "fy", "fz")
     + tuple(f"q_ref{j}" for j in (1, 2, 3))
@@ -177,10 +175,7 @@ def _pressure_problem(value: float) -> str | None:
         if value <= P_ABS_MIN_PA
         else " (a unit other than Pa?)"
     )
-    return (
-        f"{value!r} is not an absolute pressure in Pa: expected "
-        f"{P_ABS_MIN_PA:g} < p < {P_ABS_MAX_PA:g}{hint}"
-    )
+    return f"{value!r} is not an absolute pressure in Pa: expected {P_ABS_MIN_PA:g} < p < {P_ABS_MAX_PA:g}{hint}"
 
 
 def _reject_constant(name: str) -> None:
@@ -199,17 +194,11 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
 def _parse_sidecar(text: str, where: str) -> dict:
     """Parse and check a sidecar's text; return it with the optional defaults filled in."""
     if text.startswith("\ufeff"):
-        raise LogFormatError(
-            f"{where}: starts with a UTF-8 byte-order mark; save it without BOM"
-        )
+        raise LogFormatError(f"{where}: starts with a UTF-8 byte-order mark; save it without BOM")
     try:
-        meta = json.loads(
-            text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant
-        )
+        meta = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant)
     except json.JSONDecodeError as e:
-        raise LogFormatError(
-            f"{where}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}"
-        ) from None
+        raise LogFormatError(f"{where}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except ValueError as e:  # duplicate key, NaN, Infinity
         raise LogFormatError(f"{where}: invalid JSON: {e}") from None
     return _check_meta(meta, where)
@@ -220,9 +209,7 @@ def _check_meta(meta: Any, where: str) -> dict:
         return LogFormatError(f"{where}: key '{key}' {problem}")
 
     if not isinstance(meta, Mapping):
-        raise LogFormatError(
-            f"{where}: the sidecar must be a JSON object, not {type(meta).__name__}"
-        )
+        raise LogFormatError(f"{where}: the sidecar must be a JSON object, not {type(meta).__name__}")
     for key in ("format", "robot", "experiment", "sample_rate_hz"):
         if key not in meta:
             raise LogFormatError(f"{where}: missing required key '{key}'")
@@ -231,9 +218,7 @@ def _check_meta(meta: Any, where: str) -> dict:
         raise bad("format", f"is {meta['format']!r}, expected {FORMAT!r}")
     robot = meta["robot"]
     if not isinstance(robot, str) or not robot.strip():
-        raise bad(
-            "robot", f"must be a non-empty string (e.g. 'pneumatic_3r'), got {robot!r}"
-        )
+        raise bad("robot", f"must be a non-empty string (e.g. 'pneumatic_3r'), got {robot!r}")
     if meta["experiment"] not in EXPERIMENTS:
         raise bad(
             "experiment",
@@ -245,14 +230,8 @@ def _check_meta(meta: Any, where: str) -> dict:
 
     joints = meta.get("locked_joints", [])
     ints = [_integer(j) for j in joints] if isinstance(joints, list) else [None]
-    if (
-        None in ints
-        or any(not 1 <= j <= 3 for j in ints)
-        or len(set(ints)) != len(ints)
-    ):
-        raise bad(
-            "locked_joints", f"must be a list of distinct joints 1..3, got {joints!r}"
-        )
+    if None in ints or any(not 1 <= j <= 3 for j in ints) or len(set(ints)) != len(ints):
+        raise bad("locked_joints", f"must be a list of distinct joints 1..3, got {joints!r}")
     out["locked_joints"] = ints
 
     supply = meta.get("supply_pressure_pa", SUPPLY_PRESSURE_PA)
@@ -285,12 +264,7 @@ def _check_meta(meta: Any, where: str) -> dict:
                 f"must be a number of m, got {contact.get('plane_z_m')!r}",
             )
         normal = contact.get("normal")
-        if not (
-            isinstance(normal, list)
-            and len(normal) == 3
-            and all(map(_is_number, normal))
-            and any(n != 0 for n in normal)
-        ):
+        if not (isinstance(normal, list) and len(normal) == 3 and all(map(_is_number, normal)) and any(n != 0 for n in normal)):
             raise bad(
                 "contact.normal",
                 f"must be a non-zero list of 3 numbers, got {normal!r}",
@@ -301,13 +275,9 @@ def _check_meta(meta: Any, where: str) -> dict:
         raise bad("description", f"must be a string, got {meta['description']!r}")
 
     if meta["experiment"] in VALVE_EXPERIMENTS and "valve_test" not in meta:
-        raise LogFormatError(
-            f"{where}: missing key 'valve_test', required for {meta['experiment']} runs"
-        )
+        raise LogFormatError(f"{where}: missing key 'valve_test', required for {meta['experiment']} runs")
     if meta["experiment"] in VALVE_EXPERIMENTS:  # elsewhere the key means nothing: kept
-        out["valve_test"] = _check_valve_test(
-            meta["valve_test"], meta["experiment"], bad
-        )
+        out["valve_test"] = _check_valve_test(meta["valve_test"], meta["experiment"], bad)
     return out
 
 
@@ -316,9 +286,7 @@ def _check_valve_test(test: Any, experiment: str, bad) -> dict:
         raise bad("valve_test", f"must be an object, got {test!r}")
     joint = _integer(test.get("joint"))
     if joint is None or not 1 <= joint <= 3:
-        raise bad(
-            "valve_test.joint", f"must be a joint 1..3, got {test.get('joint')!r}"
-        )
+        raise bad("valve_test.joint", f"must be a joint 1..3, got {test.get('joint')!r}")
     chamber = test.get("chamber")
     if chamber not in ("a", "b"):
         raise bad("valve_test.chamber", f"must be 'a' or 'b', got {chamber!r}")
@@ -352,8 +320,7 @@ def _parse_csv(text: str, where: str) -> dict[str, np.ndarray]:
     """Parse and check a run's CSV text; return its columns in file order."""
     if text.startswith("\ufeff"):
         raise LogFormatError(
-            f"{where}: starts with a UTF-8 byte-order mark; the header must be the "
-            "first bytes of the file (save it without BOM)"
+            f"{where}: starts with a UTF-8 byte-order mark; the header must be the first bytes of the file (save it without BOM)"
         )
     if not text:
         raise LogFormatError(f"{where}: empty file, expected a header line")
@@ -370,9 +337,7 @@ def _parse_csv(text: str, where: str) -> dict[str, np.ndarray]:
             _explain_row(line, k + 2, names, where)
     n = len(body)
     if n < 2:
-        raise LogFormatError(
-            f"{where}: {n} sample{'' if n == 1 else 's'}; a run needs at least 2"
-        )
+        raise LogFormatError(f"{where}: {n} sample{'' if n == 1 else 's'}; a run needs at least 2")
     values = np.array(",".join(body).split(","), dtype=float).reshape(n, ncols)
     _check_values(values, names, where)
     return {name: np.ascontiguousarray(values[:, c]) for c, name in enumerate(names)}
@@ -380,41 +345,27 @@ def _parse_csv(text: str, where: str) -> dict[str, np.ndarray]:
 
 def _check_header(header: str, where: str) -> list[str]:
     if header.startswith("#"):
-        raise LogFormatError(
-            f"{where}: row 1: comment lines are not allowed, expected the header"
-        )
+        raise LogFormatError(f"{where}: row 1: comment lines are not allowed, expected the header")
     if not header.strip():
         raise LogFormatError(f"{where}: row 1: empty line, expected the header")
     if '"' in header:
-        raise LogFormatError(
-            f"{where}: row 1 (header): quoting is not allowed, found '\"'"
-        )
+        raise LogFormatError(f"{where}: row 1 (header): quoting is not allowed, found '\"'")
     names = header.split(",")
     seen: dict[str, int] = {}
     for c, name in enumerate(names, start=1):
         if not name:
-            raise LogFormatError(
-                f"{where}: row 1 (header): column {c} has an empty name"
-            )
+            raise LogFormatError(f"{where}: row 1 (header): column {c} has an empty name")
         if name != name.strip():
-            raise LogFormatError(
-                f"{where}: row 1 (header): column name {name!r} "
-                "is padded with whitespace"
-            )
+            raise LogFormatError(f"{where}: row 1 (header): column name {name!r} is padded with whitespace")
         if name in seen:
-            raise LogFormatError(
-                f"{where}: row 1 (header): duplicate column '{name}' "
-                f"(columns {seen[name]} and {c})"
-            )
+            raise LogFormatError(f"{where}: row 1 (header): duplicate column '{name}' (columns {seen[name]} and {c})")
         seen[name] = c
     missing = [c for c in REQUIRED_COLUMNS if c not in seen]
     if missing:
         lower = {name.lower(): name for name in names}
         near = [f"{lower[m.lower()]!r}" for m in missing if m.lower() in lower]
         hint = f" (found {', '.join(near)}: names are case-sensitive)" if near else ""
-        raise LogFormatError(
-            f"{where}: missing required column(s) {', '.join(map(repr, missing))}{hint}"
-        )
+        raise LogFormatError(f"{where}: missing required column(s) {', '.join(map(repr, missing))}{hint}")
     return names
 
 
@@ -427,8 +378,7 @@ def _explain_row(line: str, row: int, names: list[str], where: str) -> None:
     fields = line.split(",")
     if len(fields) != len(names):
         raise LogFormatError(
-            f"{where}: row {row}: {len(fields)} field{'' if len(fields) == 1 else 's'}, "
-            f"the header has {len(names)} columns"
+            f"{where}: row {row}: {len(fields)} field{'' if len(fields) == 1 else 's'}, the header has {len(names)} columns"
         )
     for name, field in zip(names, fields):
         if _FIELD.fullmatch(field):
@@ -454,9 +404,7 @@ def _check_values(values: np.ndarray, names: list[str], where: str) -> None:
         if bad.any():
             r, c = np.argwhere(bad)[0]
             v = float(values[r, index[cols[c]]])
-            raise LogFormatError(
-                f"{where}: row {r + 2}, column '{cols[c]}': {problem(v)}"
-            )
+            raise LogFormatError(f"{where}: row {r + 2}, column '{cols[c]}': {problem(v)}")
 
     first(np.isinf(values), names, lambda v: f"value too large, it overflows to {v!r}")
     req = [index[c] for c in REQUIRED_COLUMNS]
@@ -482,9 +430,7 @@ def _check_values(values: np.ndarray, names: list[str], where: str) -> None:
     first(
         np.abs(i) > I_MAX_MA,
         list(_CURRENT_COLUMNS),
-        lambda v: (
-            f"{v!r} mA is beyond the ±10 mA range of the valve driver (|i| <= {I_MAX_MA})"
-        ),
+        lambda v: f"{v!r} mA is beyond the ±10 mA range of the valve driver (|i| <= {I_MAX_MA})",
     )
 
 
@@ -497,9 +443,7 @@ def read_run(csv_path: str | Path) -> Run:
     path = Path(csv_path)
     side = _sidecar_path(path)
     csv_text = _read_text(path, "file not found")
-    side_text = _read_text(
-        side, f"missing sidecar: {path.name} needs {side.name} beside it"
-    )
+    side_text = _read_text(side, f"missing sidecar: {path.name} needs {side.name} beside it")
     meta = _parse_sidecar(side_text, str(side))
     return Run(csv_path=path, columns=_parse_csv(csv_text, str(path)), meta=meta)
 
@@ -515,9 +459,7 @@ def _read_text(path: Path, missing: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as e:
         line = data[: e.start].count(b"\n") + 1
-        raise LogFormatError(
-            f"{path}: row {line}: not UTF-8 text (byte 0x{data[e.start]:02x})"
-        ) from None
+        raise LogFormatError(f"{path}: row {line}: not UTF-8 text (byte 0x{data[e.start]:02x})") from None
 
 
 def write_run(csv_path: str | Path, columns: Mapping[str, Any], meta: Mapping) -> None:
@@ -538,9 +480,7 @@ def write_run(csv_path: str | Path, columns: Mapping[str, Any], meta: Mapping) -
     _parse_csv(csv_text, where)
     side_where = f"{side} (not written)"
     if not isinstance(meta, Mapping):
-        raise LogFormatError(
-            f"{side_where}: meta must be a mapping, got {type(meta).__name__}"
-        )
+        raise LogFormatError(f"{side_where}: meta must be a mapping, got {type(meta).__name__}")
     meta_out = {"format": FORMAT, **meta}
     meta_out["format"] = FORMAT
     meta_out = _jsonable(meta_out, "", side_where)
@@ -554,27 +494,19 @@ def _format_csv(columns: Mapping[str, Any], where: str) -> str:
         raise LogFormatError(f"{where}: columns must be a mapping of name to values")
     missing = [c for c in REQUIRED_COLUMNS if c not in columns]
     if missing:
-        raise LogFormatError(
-            f"{where}: missing required column(s) {', '.join(map(repr, missing))}"
-        )
+        raise LogFormatError(f"{where}: missing required column(s) {', '.join(map(repr, missing))}")
     order = list(REQUIRED_COLUMNS) + [c for c in columns if c not in REQUIRED_COLUMNS]
     arrays = []
     for name in order:
         if not isinstance(name, str) or any(ch in name for ch in ',"\r\n'):
-            raise LogFormatError(
-                f'{where}: column name {name!r} must be a string without , " or newlines'
-            )
+            raise LogFormatError(f'{where}: column name {name!r} must be a string without , " or newlines')
         values = np.asarray(columns[name])
         if values.ndim != 1 or values.dtype.kind not in "biuf":
             raise LogFormatError(
-                f"{where}: column '{name}' must be a 1-D array of real numbers, "
-                f"got shape {values.shape} of {values.dtype}"
+                f"{where}: column '{name}' must be a 1-D array of real numbers, got shape {values.shape} of {values.dtype}"
             )
         if len(values) != len(arrays[0] if arrays else values):
-            raise LogFormatError(
-                f"{where}: column '{name}' has {len(values)} values, "
-                f"'t' has {len(arrays[0])}"
-            )
+            raise LogFormatError(f"{where}: column '{name}' has {len(values)} values, 't' has {len(arrays[0])}")
         arrays.append([repr(x) for x in values.astype(float).tolist()])
     lines = [",".join(order)] + [",".join(row) for row in zip(*arrays)]
     return "\n".join(lines) + "\n"
@@ -591,15 +523,10 @@ def _jsonable(obj: Any, key: str, where: str) -> Any:
         return obj
     if isinstance(obj, float):
         if not math.isfinite(obj):
-            raise LogFormatError(
-                f"{where}: key '{key}' is {obj!r}; JSON has no NaN/Infinity"
-            )
+            raise LogFormatError(f"{where}: key '{key}' is {obj!r}; JSON has no NaN/Infinity")
         return obj
     if isinstance(obj, Mapping):
-        return {
-            str(k): _jsonable(v, f"{key}.{k}" if key else str(k), where)
-            for k, v in obj.items()
-        }
+        return {str(k): _jsonable(v, f"{key}.{k}" if key else str(k), where) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v, f"{key}[{n}]", where) for n, v in enumerate(obj)]
     raise LogFormatError(f"{where}: key '{key}' holds a {type(obj).__name__}, not JSON")

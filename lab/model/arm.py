@@ -65,9 +65,7 @@ class ArmModel:
 
         names = tuple(model.names[1:])
         if names != JOINT_NAMES or model.nq != 3 or model.nv != 3:
-            raise ParameterError(
-                f"URDF {path}: expected revolute joints {JOINT_NAMES}, found {names}"
-            )
+            raise ParameterError(f"URDF {path}: expected revolute joints {JOINT_NAMES}, found {names}")
         if not model.existFrame(TIP_FRAME):
             raise ParameterError(f"URDF {path}: no frame '{TIP_FRAME}'")
 
@@ -82,9 +80,7 @@ class ArmModel:
                 f"tip_mass_extra_kg = {tip_mass_extra_kg}: the tip mass (tool {tool_mass} kg + extra) must be >= 0"
             )
         if extra != 0.0:
-            point = pin.Inertia(
-                extra, tip_frame.placement.translation.copy(), np.zeros((3, 3))
-            )
+            point = pin.Inertia(extra, tip_frame.placement.translation.copy(), np.zeros((3, 3)))
             model.inertias[3] = model.inertias[3] + point
 
         g = float(gravity_m_s2)
@@ -121,9 +117,7 @@ class ArmModel:
 
     def gravity(self, q) -> np.ndarray:
         """G(q) [N m]."""
-        return pin.computeGeneralizedGravity(
-            self.model, self.data, np.asarray(q, dtype=float)
-        ).copy()
+        return pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, dtype=float)).copy()
 
     def nonlinear_effects(self, q, qd) -> np.ndarray:
         """C(q, qd) qd + G(q) [N m]."""
@@ -148,15 +142,11 @@ class ArmModel:
     def tip_position(self, q) -> np.ndarray:
         """Position of frame 'tip' in the base frame [m]."""
         pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
-        return pin.updateFramePlacement(
-            self.model, self.data, self._tip_id
-        ).translation.copy()
+        return pin.updateFramePlacement(self.model, self.data, self._tip_id).translation.copy()
 
     def tip_jacobian(self, q) -> np.ndarray:
         """3x3 translational Jacobian of 'tip' (xdot = J qd), base-frame axes [m/rad]."""
-        jac = pin.computeFrameJacobian(
-            self.model, self.data, np.asarray(q, dtype=float), self._tip_id, _LWA
-        )
+        jac = pin.computeFrameJacobian(self.model, self.data, np.asarray(q, dtype=float), self._tip_id, _LWA)
         return jac[:3, :].copy()
 
     def tip_jacobian_dot_qd(self, q, qd) -> np.ndarray:
@@ -168,9 +158,7 @@ class ArmModel:
             np.asarray(qd, dtype=float),
             self._zero,
         )
-        return pin.getFrameClassicalAcceleration(
-            self.model, self.data, self._tip_id, _LWA
-        ).linear.copy()
+        return pin.getFrameClassicalAcceleration(self.model, self.data, self._tip_id, _LWA).linear.copy()
 
     # ------------------------------------------------------------------ energies
     def kinetic_energy(self, q, qd) -> float:
@@ -186,8 +174,4 @@ class ArmModel:
 
     def potential_energy(self, q) -> float:
         """Gravity potential of the moving bodies (turret, links 2-3, tool, payload) [J]; zero at base z = 0."""
-        return float(
-            pin.computePotentialEnergy(
-                self.model, self.data, np.asarray(q, dtype=float)
-            )
-        )
+        return float(pin.computePotentialEnergy(self.model, self.data, np.asarray(q, dtype=float)))

@@ -32,6 +32,7 @@ class PlantSettings:
     current_limit: bool = True  #: driver saturation at +-10 mA
     friction: bool = False  #: joint friction of MODEL.md §7.1's typical magnitudes
     sensor_noise: bool = True  #: pressure and force noise (encoders always quantise)
+    substeps: int = 0  #: RK4 steps per tick; 0 chooses them from the dynamics' rates
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,9 @@ def mid_stroke_q(params: RobotParams) -> list[float]:
     return [c.q_a_end_rad + 0.5 * c.theta_max_rad for c in params.cylinders]
 
 
-def make_plant(ps: PlantSettings, locked: tuple[int, ...], params: RobotParams | None = None, arm: ArmModel | None = None) -> Plant:
+def make_plant(
+    ps: PlantSettings, locked: tuple[int, ...], params: RobotParams | None = None, arm: ArmModel | None = None
+) -> Plant:
     params = (params or load_params()).with_supply(ps.p_supply_pa)
     effects = []
     if ps.valve_dynamics:
@@ -80,6 +83,13 @@ def make_plant(ps: PlantSettings, locked: tuple[int, ...], params: RobotParams |
         p_supply_pa=ps.p_supply_pa,
     )
     return Plant(params, arm or ArmModel(), options)
+
+
+def make_simulator(plant: Plant, ps: PlantSettings, seed: int) -> Simulator:
+    """The tick loop for ``plant`` with the sensor models of its parameters."""
+    if ps.substeps < 0:
+        raise ValueError(f"substeps must be >= 0 (0 = automatic), got {ps.substeps}")
+    return Simulator(plant, Sensors(plant.params.sensors, seed, ps.sensor_noise), ps.rate_hz, ps.substeps or None)
 
 
 def _sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict, description: str, **extra) -> dict:
@@ -99,9 +109,7 @@ def _sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict,
     }
 
 
-def run_valve_test(
-    experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0
-) -> tuple[SimResult, dict]:
+def run_valve_test(experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E1 (valve_fill / valve_exhaust): returns the result and the sidecar."""
     if s.joint not in ALL_JOINTS or s.chamber not in ("a", "b"):
         raise ValueError(f"joint must be 1..3 and chamber 'a' or 'b', got joint={s.joint}, chamber={s.chamber!r}")
@@ -122,7 +130,7 @@ def run_valve_test(
     pa[j], pb[j] = (start, other) if s.chamber == "a" else (other, start)
     x0 = plant.initial_state(q, pa, pb)
     command = ConstantCurrent(s.joint, sign * s.current_ma)
-    sim = Simulator(plant, Sensors(params.sensors, seed, ps.sensor_noise), ps.rate_hz)
+    sim = make_simulator(plant, ps, seed)
     held = command.currents_ma()
     result = sim.run(x0, s.duration_s, lambda m: (held, []))
     sent = float(result.columns[f"i{s.joint}"][0])
@@ -137,7 +145,9 @@ def run_valve_test(
     return result, meta
 
 
-def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, controller: str = "nonlinear", seed: int = 0) -> tuple[SimResult, dict]:
+def run_torque_sine(
+    s: TorqueSineSettings, ps: PlantSettings, controller: str = "nonlinear", seed: int = 0
+) -> tuple[SimResult, dict]:
     """E2: a sine torque reference on one joint, every joint locked at mid-stroke."""
     if s.joint not in ALL_JOINTS:
         raise ValueError(f"joint must be 1..3, got {s.joint}")
@@ -158,7 +168,7 @@ def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, controller: str = 
         dtau[jt] = s.amplitude_nm * w * math.cos(w * m.t)
         return ctrl.current_ma(m, tau, dtau), tau
 
-    sim = Simulator(plant, Sensors(params.sensors, seed, ps.sensor_noise), ps.rate_hz)
+    sim = make_simulator(plant, ps, seed)
     result = sim.run(x0, s.duration_s, policy, tuple(f"tau_ref{j + 1}" for j in range(N_JOINTS)))
     meta = _sidecar(
         "torque_sine",

@@ -87,7 +87,9 @@ class Plant:
             self.offsets.append((n, n + e.n_states))
             n += e.n_states
         self.n_states = n
-        self._hooks = {h: [(getattr(e, h), a, b) for e, (a, b) in zip(self.effects, self.offsets) if overrides(e, h)] for h in HOOKS}
+        self._hooks = {
+            h: [(getattr(e, h), a, b) for e, (a, b) in zip(self.effects, self.offsets) if overrides(e, h)] for h in HOOKS
+        }
         self._sig = Signals()
         self._volume_q = [math.nan] * N_JOINTS
         self._volume_cache = [(0.0, 0.0)] * N_JOINTS

@@ -95,7 +95,9 @@ class Simulator:
             if gc_was_enabled:
                 gc.enable()
         if warnings:
-            print(f"warning: a chamber pressure was more than 2 % outside [P_atm, P_s] on {warnings} tick-chambers", file=sys.stderr)
+            print(
+                f"warning: a chamber pressure was more than 2 % outside [P_atm, P_s] on {warnings} tick-chambers", file=sys.stderr
+            )
         data = np.array(rows_meas)
         if data.shape[1] != len(MEASURED_COLUMNS) + len(ref_names):
             raise ValueError(f"policy returned {data.shape[1] - len(MEASURED_COLUMNS)} reference values for {ref_names}")
