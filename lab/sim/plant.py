@@ -223,6 +223,15 @@ class Plant:
             dx[3 + j] = qdd[j]
         return dx
 
+    def supply_pressure_pa(self, t: float, x: list[float]) -> float:
+        """The supply pressure at the valve inlets in state ``x`` [Pa] (effects may make it sag)."""
+        if not self._hooks["supply"]:
+            return self.p_supply_pa
+        sig = self._sig
+        sig.t, sig.ps = t, self.p_supply_pa
+        _run_hooks(self._hooks["supply"], sig, x, [0.0] * self.n_states)
+        return sig.ps
+
     def _end_stop_nm(self, j: int, q: float, qd: float) -> float:
         cyl = self.params.cylinders[j]
         if q < cyl.q_a_end_rad:

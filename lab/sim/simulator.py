@@ -68,7 +68,6 @@ class Simulator:
         h = period / n_sub
         valves = plant.params.valves
         table = plant.options.table is not None
-        ps = plant.p_supply_pa
         x = list(x0)
         plant.check_state(0.0, x)
         rows_meas: list[list[float]] = []
@@ -80,7 +79,7 @@ class Simulator:
             for n in range(n_ticks):
                 t = n * period
                 f_env = (-plant.tip_force_n(x[0:3], x[3:6])).tolist() if table else (0.0, 0.0, 0.0)
-                m = self.sensors.measure(t, x, ps, f_env)
+                m = self.sensors.measure(t, x, plant.supply_pressure_pa(t, x), f_env)
                 i_ctrl, ref = policy(m)
                 if not all(map(math.isfinite, i_ctrl)):
                     raise SimulationDiverged(
