@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -604,15 +603,13 @@ def test_constants_follow_the_page():
     )
 
 
-def test_reads_a_long_run_quickly(tmp_path):
-    """40 s at 500 Hz, 20 columns: well under a second (5 s bound against regressions)."""
+def test_reads_a_long_run(tmp_path):
+    """40 s at 500 Hz, 20 columns (its speed is measured by benchmarks/bench_logs.py)."""
     n = 20_000
     cols = good_columns(n)
     for c in ("fx", "fy", "q_ref1", "q_ref2", "q_ref3"):
         cols[c] = np.zeros(n)
     write_run(tmp_path / "long.csv", cols, META)
-    start = time.perf_counter()
     run = read_run(tmp_path / "long.csv")
-    elapsed = time.perf_counter() - start
     assert run.n_samples == n and len(run.columns) == 20
-    assert elapsed < 5.0, elapsed
+    np.testing.assert_array_equal(run["t"], cols["t"])
