@@ -57,7 +57,8 @@ class Sensors:
 
     def measure(self, t: float, x: list[float], ps_pa: float, f_env_n=(0.0, 0.0, 0.0)) -> Measurement:
         """Read the sensors on plant state ``x`` (q, qd, pa, pb, ...)."""
-        q = [self.quantise_angle_rad(v) for v in x[0:3]]
+        st = self._step
+        q = [round(x[0] / st) * st, round(x[1] / st) * st, round(x[2] / st) * st]  # quantise_angle_rad
         if not self.noise:
             return Measurement(t, q, list(x[6:9]), list(x[9:12]), ps_pa, [float(v) for v in f_env_n])
         n = self._draw()
