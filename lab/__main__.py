@@ -52,7 +52,15 @@ def apply_sets(pairs: list[str], *settings):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m lab", description="pneumatic-lab: simulate the Bobrow & McDonell pneumatic 3R arm.")
+    parser = _Parser(
+        prog="python -m lab",
+        description="pneumatic-lab: simulate the Bobrow & McDonell pneumatic 3R arm.",
+        epilog=(
+            "simulate EXPERIMENT --out RUN.csv [--duration S] [--controller NAME] [--seed N] [--set KEY=VALUE ...]: "
+            f"experiments {', '.join(sorted(ex.EXPERIMENT_SETTINGS))}; "
+            "see 'python -m lab simulate --help' for every option and --set key."
+        ),
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     keys = "; ".join(
         f"{name}: {', '.join(ex.settings_fields(cls))}"
@@ -96,9 +104,10 @@ def cmd_simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
         parser.error(f"--out {args.out}: directory {args.out.parent} does not exist")
     settings = ex.EXPERIMENT_SETTINGS[args.experiment]()
     if args.duration is not None:
-        if not args.duration > 0:
-            parser.error(f"--duration {args.duration}: must be positive")
-        settings = replace(settings, duration_s=args.duration)
+        try:
+            settings = replace(settings, duration_s=args.duration)
+        except ValueError as e:
+            parser.error(f"--duration: {e}")
     if args.controller is not None and args.experiment != "torque_sine":
         parser.error(f"--controller applies to torque_sine, not {args.experiment}")
     try:

@@ -252,11 +252,6 @@ def test_simulate_help_names_options_experiments_and_keys():
         assert controller in text
 
 
-@pytest.mark.xfail(
-    reason="BUG: `python -m lab --help` lists only the sub-command 'simulate'; it names none of the options "
-    "(--out, --duration, --controller, --seed, --set) nor the experiments (lab/__main__.py build_parser)",
-    strict=True,
-)
 def test_top_level_help_names_options_and_experiments():
     proc = lab_cli("--help")
     assert proc.returncode == 0, proc.stderr
@@ -336,11 +331,6 @@ def test_failed_command_keeps_an_existing_run(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv", "run.json"]
 
 
-@pytest.mark.xfail(
-    reason="BUG: --duration inf passes the `not duration > 0` check in lab/__main__.py cmd_simulate and "
-    "crashes in Simulator.run (int(round(inf * rate))) with an OverflowError traceback, exit 1",
-    strict=True,
-)
 def test_infinite_duration_is_a_usage_error(tmp_path):
     proc = lab_cli("simulate", "torque_sine", "--out", str(tmp_path / "x.csv"), "--duration", "inf")
     assert proc.returncode == 2, proc.stderr
@@ -349,12 +339,6 @@ def test_infinite_duration_is_a_usage_error(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.xfail(
-    reason="BUG: --set current_ma=0.001 passes run_valve_test's (0, 10] check (lab/sim/experiments.py) but the "
-    "D/A rounds it to code 0; the whole run is simulated, then write_run rejects valve_test.current_ma = 0.0 "
-    "and the command exits 1 instead of 2 with a message naming current_ma",
-    strict=True,
-)
 def test_current_below_one_dac_code_is_a_usage_error(tmp_path):
     proc = lab_cli("simulate", "valve_fill", "--out", str(tmp_path / "x.csv"), "--set", "current_ma=0.001", "--duration", "0.1")
     assert proc.returncode == 2, proc.stderr

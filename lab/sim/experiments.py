@@ -20,6 +20,17 @@ from lab.sim.sensors import Sensors
 from lab.sim.simulator import SimResult, Simulator
 
 ALL_JOINTS = (1, 2, 3)
+#: Smallest current the 12-bit D/A can send but zero: half a code rounds up [mA].
+MIN_VALVE_TEST_MA = 10.0 / 4095
+
+
+def _require(ok: bool, field: str, value, why: str) -> None:
+    if not ok:
+        raise ValueError(f"{field} = {value!r}: {why}")
+
+
+def _finite_positive(field: str, value: float) -> None:
+    _require(math.isfinite(value) and value > 0, field, value, "must be a finite positive number")
 
 
 @dataclass(frozen=True)
@@ -34,6 +45,11 @@ class PlantSettings:
     sensor_noise: bool = True  #: pressure and force noise (encoders always quantise)
     substeps: int = 0  #: RK4 steps per tick; 0 chooses them from the dynamics' rates
 
+    def __post_init__(self) -> None:
+        _require(200.0 <= self.rate_hz <= 2000.0, "rate_hz", self.rate_hz, "must be in 200..2000 Hz")
+        _require(2.0e5 <= self.p_supply_pa <= 1.2e6, "p_supply_pa", self.p_supply_pa, "must be an absolute 2e5..1.2e6 Pa")
+        _require(self.substeps >= 0, "substeps", self.substeps, "must be >= 0 (0 = automatic)")
+
 
 @dataclass(frozen=True)
 class ValveTestSettings:
@@ -43,6 +59,17 @@ class ValveTestSettings:
     chamber: str = "a"  #: "a" or "b"
     current_ma: float = 6.0  #: magnitude; the sign follows from the chamber and fill/exhaust
     duration_s: float = 4.0
+
+    def __post_init__(self) -> None:
+        _require(self.joint in ALL_JOINTS, "joint", self.joint, "must be 1, 2 or 3")
+        _require(self.chamber in ("a", "b"), "chamber", self.chamber, "must be 'a' or 'b'")
+        _require(
+            MIN_VALVE_TEST_MA <= self.current_ma <= 10.0,
+            "current_ma",
+            self.current_ma,
+            f"must be a magnitude in {MIN_VALVE_TEST_MA:.5f}..10 mA (a non-zero D/A code)",
+        )
+        _finite_positive("duration_s", self.duration_s)
 
 
 @dataclass(frozen=True)
@@ -56,6 +83,26 @@ class TorqueSineSettings:
     kp_ma_per_nm: float = 1.0  #: proportional law's K_P
     p_mean_fraction: float = 0.55  #: initial chamber pressures as a fraction of the supply
     duration_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        _require(self.joint in ALL_JOINTS, "joint", self.joint, "must be 1, 2 or 3")
+        _require(
+            math.isfinite(self.amplitude_nm) and 0 <= self.amplitude_nm <= 110.0,
+            "amplitude_nm",
+            self.amplitude_nm,
+            "must be in 0..110 N m (the joints' torque capacity is at most 101 N m)",
+        )
+        _require(
+            math.isfinite(self.frequency_hz) and 0 <= self.frequency_hz <= 100.0,
+            "frequency_hz",
+            self.frequency_hz,
+            "must be in 0..100 Hz",
+        )
+        for name in ("k_tau_per_s", "kp_ma_per_nm"):
+            v = getattr(self, name)
+            _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
+        _require(0.2 <= self.p_mean_fraction <= 0.95, "p_mean_fraction", self.p_mean_fraction, "must be in 0.2..0.95")
+        _finite_positive("duration_s", self.duration_s)
 
 
 EXPERIMENT_SETTINGS = {"valve_fill": ValveTestSettings, "valve_exhaust": ValveTestSettings, "torque_sine": TorqueSineSettings}
@@ -111,10 +158,6 @@ def _sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict,
 
 def run_valve_test(experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E1 (valve_fill / valve_exhaust): returns the result and the sidecar."""
-    if s.joint not in ALL_JOINTS or s.chamber not in ("a", "b"):
-        raise ValueError(f"joint must be 1..3 and chamber 'a' or 'b', got joint={s.joint}, chamber={s.chamber!r}")
-    if not 0.0 < s.current_ma <= 10.0:
-        raise ValueError(f"current_ma must be in (0, 10] mA, got {s.current_ma}")
     fill = experiment == "valve_fill"
     sign = 1.0 if (s.chamber == "a") == fill else -1.0  # positive current fills A and exhausts B
     plant = make_plant(ps, ALL_JOINTS)
@@ -149,8 +192,6 @@ def run_torque_sine(
     s: TorqueSineSettings, ps: PlantSettings, controller: str = "nonlinear", seed: int = 0
 ) -> tuple[SimResult, dict]:
     """E2: a sine torque reference on one joint, every joint locked at mid-stroke."""
-    if s.joint not in ALL_JOINTS:
-        raise ValueError(f"joint must be 1..3, got {s.joint}")
     if controller not in TORQUE_CONTROLLERS:
         raise ValueError(f"controller must be one of {sorted(TORQUE_CONTROLLERS)}, got {controller!r}")
     plant = make_plant(ps, ALL_JOINTS)

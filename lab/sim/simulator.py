@@ -61,6 +61,8 @@ class Simulator:
     def run(self, x0: list[float], duration_s: float, policy: Policy, ref_names: tuple[str, ...] = ()) -> SimResult:
         plant = self.plant
         period = 1.0 / self.rate_hz
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"duration_s = {duration_s!r}: must be a finite positive number")
         n_ticks = int(round(duration_s * self.rate_hz))
         if n_ticks < 2:
             raise ValueError(f"duration {duration_s} s is shorter than two ticks at {self.rate_hz} Hz")
