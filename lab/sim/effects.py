@@ -97,13 +97,17 @@ class ValveDynamics(Effect):
     def max_rate_per_s(self, params: RobotParams, min_inertia_kgm2: float) -> float:
         return 2.0 * math.pi * self.natural_hz
 
-    def current(self, sig: Signals, e: list[float], de: list[float]) -> None:
+    def __post_init__(self) -> None:
         w = 2.0 * math.pi * self.natural_hz
-        two_zw, w2, top = 2.0 * self.damping * w, w * w, self.i_max_ma
+        object.__setattr__(self, "_coef", (w * w, 2.0 * self.damping * w))
+
+    def current(self, sig: Signals, e: list[float], de: list[float]) -> None:
+        w2, two_zw = self._coef
+        top = self.i_max_ma
         i_cmd, i_valve = sig.i_cmd, sig.i_valve
         for j in range(N_JOINTS):
-            iv, div = e[2 * j], e[2 * j + 1]
-            de[2 * j] = div
+            iv = e[2 * j]
+            div = de[2 * j] = e[2 * j + 1]
             de[2 * j + 1] = w2 * (i_cmd[j] - iv) - two_zw * div
             i_valve[j] = top if iv > top else (-top if iv < -top else iv)
 
