@@ -99,11 +99,7 @@ def mass_matrix(q, p: ArmParams = SPEC) -> np.ndarray:
         + p.m3 * (p.a2**2 + p.lc3**2 + 2 * p.a2 * p.lc3 * c3)
         + p.mt * (p.a2**2 + p.a3**2 + 2 * p.a2 * p.a3 * c3)
     )
-    m23 = (
-        p.It3
-        + p.m3 * (p.lc3**2 + p.a2 * p.lc3 * c3)
-        + p.mt * (p.a3**2 + p.a2 * p.a3 * c3)
-    )
+    m23 = p.It3 + p.m3 * (p.lc3**2 + p.a2 * p.lc3 * c3) + p.mt * (p.a3**2 + p.a2 * p.a3 * c3)
     m33 = p.It3 + p.m3 * p.lc3**2 + p.mt * p.a3**2
     return np.array([[m11, 0.0, 0.0], [0.0, m22, m23], [0.0, m23, m33]])
 

@@ -87,9 +87,7 @@ def test_urdf_numbers_equal_robot_spec():
         for off in ("ixy", "ixz", "iyz"):
             assert float(inn.get(off)) == 0.0, (name, off)
         if inertia is not None:
-            assert tuple(float(inn.get(k)) for k in ("ixx", "iyy", "izz")) == inertia, (
-                name
-            )
+            assert tuple(float(inn.get(k)) for k in ("ixx", "iyy", "izz")) == inertia, name
     assert math.isclose(total, TOTAL_MASS, rel_tol=1e-12)
     # link 1's COM on the joint-1 axis
     xyz1 = _floats(links["link1"].find("inertial/origin").get("xyz"))
@@ -116,9 +114,7 @@ def test_urdf_numbers_equal_robot_spec():
             continue
         assert _floats(j.find("axis").get("xyz")) == axis, name
         lim = j.find("limit")
-        assert (float(lim.get("lower")), float(lim.get("upper"))) == SPEC_LIMITS[
-            name
-        ], name
+        assert (float(lim.get("lower")), float(lim.get("upper"))) == SPEC_LIMITS[name], name
         effort = PULLEY_R[name] * area * (P_S0 - P_ATM)
         assert float(lim.get("effort")) == round(effort, 1), name
         assert float(lim.get("velocity")) == VELOCITY_LIMIT, name
@@ -132,9 +128,7 @@ def test_urdf_numbers_equal_robot_spec():
 
 def test_urdf_visuals_are_coloured_primitives():
     root = _xml()
-    defined = {
-        m.get("name") for m in root.findall("material") if m.find("color") is not None
-    }
+    defined = {m.get("name") for m in root.findall("material") if m.find("color") is not None}
     n_visuals = 0
     for link in root.findall("link"):
         for vis in link.findall("visual"):
@@ -142,9 +136,7 @@ def test_urdf_visuals_are_coloured_primitives():
             (geom,) = list(vis.find("geometry"))
             assert geom.tag in {"box", "cylinder", "sphere"}, link.get("name")
             mat = vis.find("material")
-            assert mat is not None and (
-                mat.get("name") in defined or mat.find("color") is not None
-            )
+            assert mat is not None and (mat.get("name") in defined or mat.find("color") is not None)
     assert n_visuals >= 10
 
 
@@ -177,9 +169,7 @@ def test_missing_urdf_raises_with_path(tmp_path):
 def test_urdf_without_tip_or_joint_raises(tmp_path):
     text = DEFAULT_URDF.read_text()
     no_tip = tmp_path / "no_tip.urdf"
-    no_tip.write_text(
-        text.replace('name="tip"', 'name="tip0"').replace('link="tip"', 'link="tip0"')
-    )
+    no_tip.write_text(text.replace('name="tip"', 'name="tip0"').replace('link="tip"', 'link="tip0"'))
     with pytest.raises(ParameterError, match="no_tip.urdf"):
         ArmModel(no_tip)
     renamed = tmp_path / "renamed.urdf"
@@ -195,9 +185,7 @@ def test_urdf_without_tip_or_joint_raises(tmp_path):
 def test_copy_of_urdf_elsewhere_loads(tmp_path):
     copy = tmp_path / "arm.urdf"
     shutil.copy(DEFAULT_URDF, copy)
-    np.testing.assert_allclose(
-        ArmModel(copy).tip_position([0, 0, 0]), [A2 + A3, 0.0, D1], atol=1e-15
-    )
+    np.testing.assert_allclose(ArmModel(copy).tip_position([0, 0, 0]), [A2 + A3, 0.0, D1], atol=1e-15)
 
 
 def test_negative_tip_mass_below_tool_raises():
@@ -208,28 +196,18 @@ def test_negative_tip_mass_below_tool_raises():
 # ---------------------------------------------------------------- closed form (MODEL.md 1.5)
 def test_tip_position_matches_formula(arm):
     for q, _ in _states():
-        np.testing.assert_allclose(
-            arm.tip_position(q), cf.tip_position(q), rtol=0, atol=1e-14
-        )
+        np.testing.assert_allclose(arm.tip_position(q), cf.tip_position(q), rtol=0, atol=1e-14)
 
 
 def test_mass_coriolis_gravity_match_closed_form(arm):
     for q, qd in _states():
-        np.testing.assert_allclose(
-            arm.mass_matrix(q), cf.mass_matrix(q), rtol=RTOL, atol=1e-13
-        )
+        np.testing.assert_allclose(arm.mass_matrix(q), cf.mass_matrix(q), rtol=RTOL, atol=1e-13)
         c_ref = cf.coriolis_matrix(q, qd)
-        np.testing.assert_allclose(
-            arm.coriolis_matrix(q, qd), c_ref, rtol=RTOL, atol=1e-12
-        )
-        np.testing.assert_allclose(
-            arm.coriolis_matrix(q, qd) @ qd, c_ref @ qd, rtol=RTOL, atol=1e-12
-        )
+        np.testing.assert_allclose(arm.coriolis_matrix(q, qd), c_ref, rtol=RTOL, atol=1e-12)
+        np.testing.assert_allclose(arm.coriolis_matrix(q, qd) @ qd, c_ref @ qd, rtol=RTOL, atol=1e-12)
         np.testing.assert_allclose(arm.gravity(q), cf.gravity(q), rtol=RTOL, atol=1e-12)
         nle = arm.nonlinear_effects(q, qd)
-        np.testing.assert_allclose(
-            nle, c_ref @ qd + cf.gravity(q), rtol=RTOL, atol=1e-11
-        )
+        np.testing.assert_allclose(nle, c_ref @ qd + cf.gravity(q), rtol=RTOL, atol=1e-11)
 
 
 def test_extra_tip_mass_and_gravity_value():
@@ -237,18 +215,14 @@ def test_extra_tip_mass_and_gravity_value():
     p = replace(cf.SPEC, mt=0.5 + 1.25, g=9.80665)
     assert extra.tip_mass_kg == 1.75
     for q, qd in _states(8, seed=3):
-        np.testing.assert_allclose(
-            extra.mass_matrix(q), cf.mass_matrix(q, p), rtol=RTOL, atol=1e-13
-        )
+        np.testing.assert_allclose(extra.mass_matrix(q), cf.mass_matrix(q, p), rtol=RTOL, atol=1e-13)
         np.testing.assert_allclose(
             extra.coriolis_matrix(q, qd),
             cf.coriolis_matrix(q, qd, p),
             rtol=RTOL,
             atol=1e-12,
         )
-        np.testing.assert_allclose(
-            extra.gravity(q), cf.gravity(q, p), rtol=RTOL, atol=1e-12
-        )
+        np.testing.assert_allclose(extra.gravity(q), cf.gravity(q, p), rtol=RTOL, atol=1e-12)
 
 
 def test_forward_dynamics_inverts_equation_27(arm):
@@ -256,9 +230,7 @@ def test_forward_dynamics_inverts_equation_27(arm):
     for q, qd in _states(10, seed=4):
         tau = rng.uniform(-40, 40, 3)
         qdd = arm.forward_dynamics(q, qd, tau)
-        ref = np.linalg.solve(
-            cf.mass_matrix(q), tau - cf.coriolis_matrix(q, qd) @ qd - cf.gravity(q)
-        )
+        ref = np.linalg.solve(cf.mass_matrix(q), tau - cf.coriolis_matrix(q, qd) @ qd - cf.gravity(q))
         np.testing.assert_allclose(qdd, ref, rtol=1e-9, atol=1e-10)
 
 
@@ -279,15 +251,8 @@ def test_jacobian_matches_formula_and_finite_differences(arm):
     for q, _ in _states():
         jac = arm.tip_jacobian(q)
         np.testing.assert_allclose(jac, cf.jacobian(q), rtol=0, atol=1e-13)
-        assert math.isclose(
-            np.linalg.det(jac), cf.jacobian_det(q), rel_tol=1e-9, abs_tol=1e-13
-        )
-        fd = np.column_stack(
-            [
-                (arm.tip_position(q + h * e) - arm.tip_position(q - h * e)) / (2 * h)
-                for e in np.eye(3)
-            ]
-        )
+        assert math.isclose(np.linalg.det(jac), cf.jacobian_det(q), rel_tol=1e-9, abs_tol=1e-13)
+        fd = np.column_stack([(arm.tip_position(q + h * e) - arm.tip_position(q - h * e)) / (2 * h) for e in np.eye(3)])
         np.testing.assert_allclose(jac, fd, rtol=0, atol=1e-8)
 
 
@@ -301,9 +266,7 @@ def test_jacobian_dot_qd_matches_finite_differences(arm):
             rtol=0,
             atol=1e-6 * (1 + np.abs(fd).max()),
         )
-        fd_arm = (
-            (arm.tip_jacobian(q + h * qd) - arm.tip_jacobian(q - h * qd)) / (2 * h) @ qd
-        )
+        fd_arm = (arm.tip_jacobian(q + h * qd) - arm.tip_jacobian(q - h * qd)) / (2 * h) @ qd
         np.testing.assert_allclose(
             arm.tip_jacobian_dot_qd(q, qd),
             fd_arm,
@@ -324,25 +287,17 @@ def test_model_md_typical_values_without_tool():
         np.testing.assert_allclose(np.diag(m), [0.71, 0.74, 0.12], atol=0.005)
         if g is not None:
             np.testing.assert_allclose(g, [0.0, 16.3, 1.3], atol=0.05)
-    np.testing.assert_allclose(
-        np.diag(bare.mass_matrix([0, 0, 0])), [1.13, 1.10, 0.12], atol=0.005
-    )
+    np.testing.assert_allclose(np.diag(bare.mass_matrix([0, 0, 0])), [1.13, 1.10, 0.12], atol=0.005)
 
 
 def test_typical_values_with_tool(arm):
     """The same points with the 0.5 kg tool (values of this model, kept to catch regressions)."""
     q = np.radians([0.0, 20.0, -90.0])
-    np.testing.assert_allclose(
-        np.diag(arm.mass_matrix(q)), [0.8788, 0.9444, 0.2236], atol=1e-4
-    )
+    np.testing.assert_allclose(np.diag(arm.mass_matrix(q)), [0.8788, 0.9444, 0.2236], atol=1e-4)
     np.testing.assert_allclose(arm.gravity(q), [0.0, 19.164, 2.0957], atol=1e-3)
-    np.testing.assert_allclose(
-        np.diag(arm.mass_matrix([0, 0, 0])), [1.5455, 1.5155, 0.2236], atol=1e-4
-    )
+    np.testing.assert_allclose(np.diag(arm.mass_matrix([0, 0, 0])), [1.5455, 1.5155, 0.2236], atol=1e-4)
     # MODEL.md 1.4: outstretched static elbow torque of the 1.8 kg link plus tool
-    assert math.isclose(
-        arm.gravity([0, 0, 0])[2], 9.81 * (1.8 * 0.22 + 0.5 * A3), rel_tol=1e-12
-    )
+    assert math.isclose(arm.gravity([0, 0, 0])[2], 9.81 * (1.8 * 0.22 + 0.5 * A3), rel_tol=1e-12)
 
 
 # ---------------------------------------------------------------- MODEL.md 8.4 check 8
@@ -368,29 +323,19 @@ def test_mdot_minus_2c_is_skew(arm):
 def test_gravity_is_gradient_of_potential_energy(arm):
     h = 1e-6
     for q, _ in _states():
-        grad = np.array(
-            [
-                (arm.potential_energy(q + h * e) - arm.potential_energy(q - h * e))
-                / (2 * h)
-                for e in np.eye(3)
-            ]
-        )
+        grad = np.array([(arm.potential_energy(q + h * e) - arm.potential_energy(q - h * e)) / (2 * h) for e in np.eye(3)])
         np.testing.assert_allclose(arm.gravity(q), grad, rtol=0, atol=1e-7)
 
 
 def test_energies(arm):
     for q, qd in _states(10, seed=7):
-        assert math.isclose(
-            arm.kinetic_energy(q, qd), 0.5 * qd @ cf.mass_matrix(q) @ qd, rel_tol=1e-10
-        )
+        assert math.isclose(arm.kinetic_energy(q, qd), 0.5 * qd @ cf.mass_matrix(q) @ qd, rel_tol=1e-10)
     # potential: zero reference at base z = 0, moving bodies only (turret COM height from the URDF)
     z1 = _floats(_xml().find("link[@name='link1']/inertial/origin").get("xyz"))[2]
     pe0 = 9.81 * (4.5 * z1 + (4.0 + 1.8 + 0.5) * D1)
     assert math.isclose(arm.potential_energy([0, 0, 0]), pe0, rel_tol=1e-12)
     up = [0.0, math.pi / 2, 0.0]
-    pe_up = 9.81 * (
-        4.5 * z1 + 4.0 * (D1 + 0.20) + 1.8 * (D1 + A2 + 0.22) + 0.5 * (D1 + A2 + A3)
-    )
+    pe_up = 9.81 * (4.5 * z1 + 4.0 * (D1 + 0.20) + 1.8 * (D1 + A2 + 0.22) + 0.5 * (D1 + A2 + A3))
     assert math.isclose(arm.potential_energy(up), pe_up, rel_tol=1e-12)
 
 
@@ -410,12 +355,7 @@ def test_free_fall_conserves_energy(arm):
         atol=1e-12,
     )
     assert sol.success
-    energy = np.array(
-        [
-            arm.kinetic_energy(x[:3], x[3:]) + arm.potential_energy(x[:3])
-            for x in sol.y.T
-        ]
-    )
+    energy = np.array([arm.kinetic_energy(x[:3], x[3:]) + arm.potential_energy(x[:3]) for x in sol.y.T])
     ke = np.array([arm.kinetic_energy(x[:3], x[3:]) for x in sol.y.T])
     drift = np.abs(energy - energy[0]).max()
     assert drift / abs(energy[0]) < 1e-6

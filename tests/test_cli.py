@@ -27,7 +27,7 @@ P_SUPPLY_PA = 790825.0
 PRESSURE_NOISE_PA = 300.0
 OPTIONS = ("--out", "--duration", "--controller", "--seed", "--set")
 EXPERIMENTS = ("torque_sine", "valve_fill", "valve_exhaust")
-PLANT_KEYS = ("rate_hz", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "sensor_noise")
+PLANT_KEYS = ("rate_hz", "p_supply_pa", "valve_dynamics", "current_limit_ma", "friction", "sensor_noise")
 VALVE_KEYS = ("joint", "chamber", "current_ma", "duration_s")
 SINE_KEYS = ("joint", "amplitude_nm", "frequency_hz", "k_tau_per_s", "kp_ma_per_nm", "p_mean_fraction", "duration_s")
 

@@ -52,10 +52,7 @@ def good_columns(n: int = N) -> dict[str, np.ndarray]:
 
 def csv_text(cols: dict[str, np.ndarray]) -> str:
     names = list(cols)
-    rows = [
-        ",".join(repr(float(cols[c][k])) for c in names)
-        for k in range(len(next(iter(cols.values()))))
-    ]
+    rows = [",".join(repr(float(cols[c][k])) for c in names) for k in range(len(next(iter(cols.values()))))]
     return "\n".join([",".join(names), *rows]) + "\n"
 
 
@@ -144,9 +141,7 @@ def test_round_trip(tmp_path):
         "ambient": {"p_atm_pa": 101325.0, "T_K": 293.15},
         "contact": None,
     }
-    assert (
-        run.n_samples == N and run.robot == "pneumatic_3r" and run.experiment == "free"
-    )
+    assert run.n_samples == N and run.robot == "pneumatic_3r" and run.experiment == "free"
     np.testing.assert_array_equal(run.t, cols["t"])
     for prop, prefix in (("q", "q"), ("pa", "pa"), ("pb", "pb"), ("i_ma", "i")):
         expected = np.column_stack([cols[f"{prefix}{j}"] for j in (1, 2, 3)])
@@ -237,12 +232,7 @@ def test_accepted_sidecar_variants(tmp_path):
     for chamber, exp, i in (("b", "valve_fill", -6), ("a", "valve_exhaust", -0.5)):
         test = {"joint": 2.0, "chamber": chamber, "current_ma": i}
         m = meta_with(experiment=exp, valve_test=test)
-        assert (
-            read_run(put(tmp_path, csv_text(good_columns()), m, name=chamber)).meta[
-                "valve_test"
-            ]["joint"]
-            == 2
-        )
+        assert read_run(put(tmp_path, csv_text(good_columns()), m, name=chamber)).meta["valve_test"]["joint"] == 2
 
 
 def test_unicode_digits_rejected(tmp_path):
@@ -416,9 +406,7 @@ def test_bad_csv(tmp_path, text, needle):
 def test_reference_checker_accepts_the_fixture(tmp_path):
     """Sanity of the fixtures: the reference checker accepts the good file they spoil."""
     path = put(tmp_path, GOOD)
-    assert (
-        subprocess.run([sys.executable, VALIDATOR, path], check=False).returncode == 0
-    )
+    assert subprocess.run([sys.executable, VALIDATOR, path], check=False).returncode == 0
 
 
 # --------------------------------------------------------------------------- writing
@@ -587,9 +575,7 @@ def test_overwrite_replaces_pair(tmp_path):
 def test_constants_follow_the_page():
     assert FORMAT == "pneumatic-arm-log/1"
     assert len(REQUIRED_COLUMNS) == 13 and REQUIRED_COLUMNS[0] == "t"
-    assert len(OPTIONAL_COLUMNS) == 14 and not set(REQUIRED_COLUMNS) & set(
-        OPTIONAL_COLUMNS
-    )
+    assert len(OPTIONAL_COLUMNS) == 14 and not set(REQUIRED_COLUMNS) & set(OPTIONAL_COLUMNS)
     assert set(EXPERIMENTS) == {
         "valve_fill",
         "valve_exhaust",
@@ -598,9 +584,7 @@ def test_constants_follow_the_page():
         "hybrid_force",
         "free",
     }
-    assert logs.__doc__.splitlines()[0] == (
-        "Reader and writer of LOG_FORMAT.md runs (pneumatic-arm-log/1)."
-    )
+    assert logs.__doc__.splitlines()[0] == ("Reader and writer of LOG_FORMAT.md runs (pneumatic-arm-log/1).")
 
 
 def test_reads_a_long_run(tmp_path):

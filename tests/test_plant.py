@@ -371,7 +371,7 @@ def test_simulator_raises_on_bad_initial_state_and_non_finite_current():
 def test_huge_gain_stays_bounded_or_raises(controller):
     settings = TorqueSineSettings(kp_ma_per_nm=1e4, k_tau_per_s=1e5, duration_s=0.5, frequency_hz=5.0)
     try:
-        res, _ = run_torque_sine(settings, PlantSettings(valve_dynamics=True, current_limit=False), controller=controller)
+        res, _ = run_torque_sine(settings, PlantSettings(valve_dynamics=True), controller=controller)
     except SimulationDiverged as e:
         assert re.search(r"t = \d", str(e))
         return
@@ -490,11 +490,6 @@ def test_friction_hook_acts_on_its_joints_only():
     assert a_rub - a_free == pytest.approx(-Friction().joint_torque_nm(1, 1.0) / m22, rel=1e-9)
 
 
-@pytest.mark.xfail(
-    reason="BUG: PlantSettings(friction=True) uses Friction() defaults for every joint; J3 gets the J1/J2 "
-    "joint torques (tau_C 1.6 N m) instead of MODEL.md 7.1's 0.6-0.85 N m (r3 = 0.0142 m)",
-    strict=True,
-)
 def test_experiment_friction_has_model_magnitudes_per_joint():
     """MODEL.md §7.1: F_C = 40-60 N at the piston, i.e. tau_C = r F_C = 1.3-1.9 N m (J1, J2), 0.6-0.85 N m (J3)."""
     plant = make_plant(PlantSettings(friction=True), ())

@@ -261,7 +261,7 @@ def test_chamber_flows_equal_port_factors_times_h(i, pa, pb, ps):
     if i == 0.0:
         assert (ua, ub) == (0.0, 0.0)
         return
-    h = current_shape(abs(i) / VALVE.i_max_ma, VALVE.gamma)
+    h = current_shape(min(abs(i) / VALVE.i_max_ma, 1.0), VALVE.gamma)  # full jet deflection at 10 mA
     fa, fb = port_factors_w(VALVE, i > 0, pa, pb, ps, lo, hi)
     sa, sb = (1.0, -1.0) if i > 0 else (-1.0, 1.0)
     assert ua == pytest.approx(sa * h * fa, rel=1e-12, abs=1e-12 * H_A)
@@ -274,6 +274,15 @@ def test_chamber_flows_equal_port_factors_times_h(i, pa, pb, ps):
     else:
         assert fa == pytest.approx(exhaust_factor_w(VALVE.exhaust_a_w, ca), rel=1e-12, abs=1e-12 * H_A)
         assert fb == pytest.approx(fill_factor_w(VALVE.fill_b_w, cb, ps, PS0), rel=1e-12, abs=1e-12 * H_A)
+
+
+def test_flow_saturates_at_full_deflection():
+    """Beyond the rated 10 mA the jet is fully deflected: no more flow, and never reversed."""
+    for i in (10.0, 12.0, 50.0, 1e3):
+        for sign in (1.0, -1.0):
+            assert chamber_flows_w(VALVE, sign * i, 3e5, 5e5, PS0, P_ATM, PS0) == chamber_flows_w(
+                VALVE, sign * 10.0, 3e5, 5e5, PS0, P_ATM, PS0
+            )
 
 
 def test_chamber_flows_zero_current_zero_flow():

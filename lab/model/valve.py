@@ -62,7 +62,8 @@ def chamber_flows_w(
     """Enthalpy flows (u_a, u_b) into chambers A and B [W], Eqs. (15)-(16) with the port logic.
 
     i > 0: A fills, B exhausts; i < 0: A exhausts, B fills; i = 0: no flow. ``s = |i|/i_max``
-    is not clipped here: the current limit is the caller's (plant option / controller).
+    saturates at 1: the jet cannot deflect beyond full opening (the driver's own current
+    limit is the plant's option).
     Written flat (it runs four times per joint per RK4 step); equal to :func:`port_factors_w`
     times h(s), which the tests check.
     """
@@ -72,12 +73,12 @@ def chamber_flows_w(
     pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
     r = ps_pa / valve.p_supply_nominal_pa
     if i_ma > 0.0:
-        s = i_ma / valve.i_max_ma
+        s = min(i_ma / valve.i_max_ma, 1.0)
         h = ((1.0 + valve.gamma) - valve.gamma * s) * s
         c, e = valve.fill_a_w, valve.exhaust_b_w
         x = pa / r
         return h * r * (c[0] + (c[1] + c[2] * x) * x), -h * (e[0] + (e[1] + e[2] * pb) * pb)
-    s = -i_ma / valve.i_max_ma
+    s = min(-i_ma / valve.i_max_ma, 1.0)
     h = ((1.0 + valve.gamma) - valve.gamma * s) * s
     c, e = valve.fill_b_w, valve.exhaust_a_w
     x = pb / r

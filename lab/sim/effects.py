@@ -139,6 +139,32 @@ class Friction(Effect):
         if self.smoothing_rad_s <= 0 or min(self.stribeck_rad_s) <= 0:  # type: ignore[arg-type]
             raise ValueError("friction: smoothing_rad_s and stribeck_rad_s must be positive")
 
+    @classmethod
+    def from_piston(
+        cls,
+        params: RobotParams,
+        joints: tuple[int, ...] = (1, 2, 3),
+        coulomb_n: float = 50.0,
+        static_n: float = 85.0,
+        stribeck_m_s: float = 7e-3,
+        viscous_n_s_m: float = 200.0,
+        smoothing_m_s: float = 1e-3,
+    ) -> Friction:
+        """MODEL.md §7.1's piston-seal law F(v), v = r qd, seen at each joint: tau = r F.
+
+        Defaults are the middle of §7.1's ranges (F_C 40-60 N, F_S 70-100 N, v_s 5-10 mm/s,
+        b_v 100-300 N s/m, tanh smoothing 1 mm/s as §8.2).
+        """
+        r = [c.pulley_radius_m for c in params.cylinders]
+        return cls(
+            joints=joints,
+            coulomb_nm=tuple(x * coulomb_n for x in r),
+            static_nm=tuple(x * static_n for x in r),
+            stribeck_rad_s=tuple(stribeck_m_s / x for x in r),
+            viscous_nm_s=tuple(x * x * viscous_n_s_m for x in r),
+            smoothing_rad_s=smoothing_m_s / max(r),
+        )
+
     def max_rate_per_s(self, params: RobotParams, min_inertia_kgm2: float) -> float:
         slope = max(self.static_nm) / self.smoothing_rad_s + max(self.viscous_nm_s)  # type: ignore[arg-type]
         return slope / min_inertia_kgm2

@@ -40,7 +40,7 @@ class PlantSettings:
     rate_hz: float = 500.0  #: controller tick, 200..2000 Hz
     p_supply_pa: float = 790825.0  #: regulated supply, absolute [Pa]
     valve_dynamics: bool = False  #: 40 Hz second-order spool (MODEL.md §4.5)
-    current_limit: bool = True  #: driver saturation at +-10 mA
+    current_limit_ma: float = 10.0  #: driver saturation +-i [mA], at most the valve's rated 10 mA
     friction: bool = False  #: joint friction of MODEL.md §7.1's typical magnitudes
     sensor_noise: bool = True  #: pressure and force noise (encoders always quantise)
     substeps: int = 0  #: RK4 steps per tick; 0 chooses them from the dynamics' rates
@@ -48,6 +48,7 @@ class PlantSettings:
     def __post_init__(self) -> None:
         _require(200.0 <= self.rate_hz <= 2000.0, "rate_hz", self.rate_hz, "must be in 200..2000 Hz")
         _require(2.0e5 <= self.p_supply_pa <= 1.2e6, "p_supply_pa", self.p_supply_pa, "must be an absolute 2e5..1.2e6 Pa")
+        _require(0.0 < self.current_limit_ma <= 10.0, "current_limit_ma", self.current_limit_ma, "must be in (0, 10] mA")
         _require(self.substeps >= 0, "substeps", self.substeps, "must be >= 0 (0 = automatic)")
 
 
@@ -122,10 +123,10 @@ def make_plant(
     if ps.valve_dynamics:
         effects.append(ValveDynamics(params.spool.natural_hz, params.spool.damping, params.valves[0].i_max_ma))
     if ps.friction:
-        effects.append(Friction())
+        effects.append(Friction.from_piston(params))
     options = PlantOptions(
         locked_joints=locked,
-        current_limit_ma=params.valves[0].i_max_ma if ps.current_limit else None,
+        current_limit_ma=ps.current_limit_ma,
         effects=tuple(effects),
         p_supply_pa=ps.p_supply_pa,
     )

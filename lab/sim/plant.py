@@ -58,7 +58,7 @@ class PlantOptions:
     """What the plant includes beyond the nominal model's pneumatics."""
 
     locked_joints: tuple[int, ...] = ()  #: joints (1..3) held still
-    current_limit_ma: float | None = 10.0  #: driver saturation +-i_max; None lets |i| exceed it
+    current_limit_ma: float | None = 10.0  #: driver saturation [mA]; None: only the D/A range limits
     table: TableContact | None = None
     effects: tuple[Effect, ...] = ()
     end_stop_n_m: float = 1.0e6  #: piston end-stop stiffness [N/m] (MODEL.md §8.4, 11)
@@ -132,7 +132,7 @@ class Plant:
             slopes = []
             for c in (valve.fill_a_w, valve.fill_b_w, valve.exhaust_a_w, valve.exhaust_b_w):
                 slopes += [abs(c[1] + 2.0 * c[2] * p) for p in (lo, hi)]
-            rates.append((air.k - 1.0) / v0 * max(slopes) * 1.15)  # h(s) <= 1.15 beyond i_max
+            rates.append((air.k - 1.0) / v0 * max(slopes))  # h(s) <= 1
         m_min = self.min_inertia_kgm2(q_rad)
         if self.free:
             for j in self.free:
