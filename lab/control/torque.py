@@ -36,6 +36,13 @@ class EncoderVelocity:
         return qd
 
 
+def supply_lost(params: RobotParams, ps_pa: float) -> bool:
+    """Whether the measured supply has fallen below 10 % of its gauge range: the valves then
+    have no authority, and the torque loops hold safe (all currents 0: the air stays trapped)."""
+    air = params.air
+    return not ps_pa >= air.p_atm_pa + 0.1 * (air.p_supply_pa - air.p_atm_pa)
+
+
 def measured_torque_nm(params: RobotParams, m: Measurement) -> list[float]:
     """tau_hat = r A (P_a - P_b) from the transducers, Eq. (8)."""
     return [torque_nm(params.cylinders[j], m.pa[j], m.pb[j]) for j in range(N_JOINTS)]
@@ -56,7 +63,9 @@ class ProportionalTorque:
     def gains(self) -> dict:
         return {"kp_ma_per_nm": list(self.kp_ma_per_nm)}
 
-    def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float]) -> list[float]:
+    def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
+        if supply_lost(self.params, m.ps):
+            return [0.0] * N_JOINTS
         tau = measured_torque_nm(self.params, m)
         return [self.kp_ma_per_nm[j] * (tau_ref_nm[j] - tau[j]) for j in range(N_JOINTS)]
 
@@ -81,10 +90,14 @@ class NonlinearTorque:
     def gains(self) -> dict:
         return {"k_tau_per_s": list(self.k_tau_per_s)}
 
-    def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float]) -> list[float]:
+    def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
+        """Currents [mA]; ``qd`` [rad/s] is the caller's velocity estimate, else the encoder difference."""
         p = self.params
         k = p.air.k
-        qd = self.velocity.update(m.t, m.q)
+        if qd is None:
+            qd = self.velocity.update(m.t, m.q)
+        if supply_lost(p, m.ps):
+            return [0.0] * N_JOINTS
         out = []
         for j in range(N_JOINTS):
             cyl = p.cylinders[j]

@@ -161,6 +161,24 @@ class ArmModel:
         return pin.getFrameClassicalAcceleration(self.model, self.data, self._tip_id, _LWA).linear.copy()
 
     # ------------------------------------------------------------------ energies
+    def tip_inverse_kinematics(self, x_m, q_guess, tol_m: float = 1e-12, max_iter: int = 50) -> np.ndarray:
+        """Joint angles placing the tip at ``x_m`` (base frame), by Newton from ``q_guess``.
+
+        The branch (elbow up or down) is the one ``q_guess`` lies on. Raises ``ValueError``
+        naming the point when it is out of reach or the Jacobian is singular on the way.
+        """
+        x = np.asarray(x_m, dtype=float)
+        q = np.asarray(q_guess, dtype=float).copy()
+        for _ in range(max_iter):
+            err = x - self.tip_position(q)
+            if float(np.linalg.norm(err)) < tol_m:
+                return q
+            jac = self.tip_jacobian(q)
+            if abs(np.linalg.det(jac)) < 1e-9:
+                break
+            q += np.linalg.solve(jac, err)
+        raise ValueError(f"tip position {x.tolist()} m: no inverse kinematics near q = {np.asarray(q_guess).tolist()} rad")
+
     def kinetic_energy(self, q, qd) -> float:
         """0.5 qd^T M(q) qd [J]."""
         return float(

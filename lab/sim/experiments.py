@@ -15,7 +15,7 @@ from lab.logs import FORMAT
 from lab.model.arm import ArmModel
 from lab.params import N_JOINTS, RobotParams, load_params
 from lab.sim.effects import Friction, ValveDynamics
-from lab.sim.plant import Plant, PlantOptions
+from lab.sim.plant import Plant, PlantOptions, TableContact
 from lab.sim.sensors import Sensors
 from lab.sim.simulator import SimResult, Simulator
 
@@ -110,13 +110,31 @@ EXPERIMENT_SETTINGS = {"valve_fill": ValveTestSettings, "valve_exhaust": ValveTe
 TORQUE_CONTROLLERS = {"nonlinear": NonlinearTorque, "proportional": ProportionalTorque}
 
 
+#: The two plants of the paper's story: the controller's own model, and the bench the paper
+#: blames for its errors (40 Hz spool, the +-10 mA driver, seal friction of MODEL.md §7.1).
+PLANTS = {"ideal": PlantSettings(), "bench": PlantSettings(valve_dynamics=True, friction=True)}
+
+
+def balanced_pressures(plant: Plant, q_rad, tau_nm, p_mean_fraction: float = 0.55) -> tuple[list[float], list[float]]:
+    """Chamber pressures giving torques ``tau_nm`` about a mean of ``p_mean_fraction`` P_s (MODEL.md §5.7)."""
+    p0 = p_mean_fraction * plant.p_supply_pa
+    ra = [c.pulley_radius_m * c.area_m2 for c in plant.params.cylinders]
+    pa = [p0 + float(tau_nm[j]) / (2.0 * ra[j]) for j in range(N_JOINTS)]
+    pb = [p0 - float(tau_nm[j]) / (2.0 * ra[j]) for j in range(N_JOINTS)]
+    return pa, pb
+
+
 def mid_stroke_q(params: RobotParams) -> list[float]:
     """Joint angles with every piston at mid-stroke [rad]."""
     return [c.q_a_end_rad + 0.5 * c.theta_max_rad for c in params.cylinders]
 
 
 def make_plant(
-    ps: PlantSettings, locked: tuple[int, ...], params: RobotParams | None = None, arm: ArmModel | None = None
+    ps: PlantSettings,
+    locked: tuple[int, ...],
+    params: RobotParams | None = None,
+    arm: ArmModel | None = None,
+    table: TableContact | None = None,
 ) -> Plant:
     params = (params or load_params()).with_supply(ps.p_supply_pa)
     effects = []
@@ -129,6 +147,7 @@ def make_plant(
         current_limit_ma=ps.current_limit_ma,
         effects=tuple(effects),
         p_supply_pa=ps.p_supply_pa,
+        table=table,
     )
     return Plant(params, arm or ArmModel(), options)
 
@@ -140,7 +159,7 @@ def make_simulator(plant: Plant, ps: PlantSettings, seed: int) -> Simulator:
     return Simulator(plant, Sensors(plant.params.sensors, seed, ps.sensor_noise), ps.rate_hz, ps.substeps or None)
 
 
-def _sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict, description: str, **extra) -> dict:
+def sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict, description: str, **extra) -> dict:
     air = plant.params.air
     return {
         "format": FORMAT,
@@ -150,7 +169,9 @@ def _sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict,
         "locked_joints": list(plant.options.locked_joints),
         "supply_pressure_pa": ps.p_supply_pa,
         "ambient": {"p_atm_pa": air.p_atm_pa, "T_K": air.t_supply_k},
-        "contact": None,
+        "contact": None
+        if plant.options.table is None
+        else {"plane_z_m": plant.options.table.plane_z_m, "normal": [0.0, 0.0, 1.0]},
         "controller": controller,
         "description": description,
         **extra,
@@ -178,7 +199,7 @@ def run_valve_test(experiment: str, s: ValveTestSettings, ps: PlantSettings, see
     held = command.currents_ma()
     result = sim.run(x0, s.duration_s, lambda m: (held, []))
     sent = float(result.columns[f"i{s.joint}"][0])
-    meta = _sidecar(
+    meta = sidecar(
         experiment,
         ps,
         plant,
@@ -212,7 +233,7 @@ def run_torque_sine(
 
     sim = make_simulator(plant, ps, seed)
     result = sim.run(x0, s.duration_s, policy, tuple(f"tau_ref{j + 1}" for j in range(N_JOINTS)))
-    meta = _sidecar(
+    meta = sidecar(
         "torque_sine",
         ps,
         plant,
