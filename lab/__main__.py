@@ -9,9 +9,22 @@ from dataclasses import replace
 from pathlib import Path
 
 from lab.errors import LabError
-from lab.sim import experiments as ex
+from lab.sim.catalog import EXPERIMENTS, settings_fields
+from lab.sim.experiments import PLANTS, TORQUE_CONTROLLERS, PlantSettings
+from lab.sim.motion_experiments import OUTER_LOOPS
 
 BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
+
+#: Named options of ``simulate`` that set one settings field: (option, field, type, metavar, help).
+FIELD_OPTIONS = (
+    ("--duration", "duration_s", float, "S", "simulated time in seconds (default: the experiment's)"),
+    ("--controller", "controller", str, "NAME", f"torque loop: {' or '.join(TORQUE_CONTROLLERS)} (default nonlinear)"),
+    ("--outer", "outer", str, "NAME", f"trajectory's outer loop: {' or '.join(OUTER_LOOPS)} (default slotine_li)"),
+    ("--joint", "joint", int, "J", "joint 1..3 of torque_sine or of a valve test (default 1)"),
+    ("--amplitude-nm", "amplitude_nm", float, "A", "torque_sine amplitude [N m] (default 10)"),
+    ("--frequency-hz", "frequency_hz", float, "F", "torque_sine frequency [Hz] (default 1)"),
+    ("--force-n", "force_n", float, "F", "hybrid_force normal force on the table [N] (default 50)"),
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,55 +54,55 @@ def apply_sets(pairs: list[str], *settings):
         if not eq or not key:
             raise ValueError(f"--set {pair!r}: expected KEY=VALUE")
         for n, s in enumerate(out):
-            kinds = ex.settings_fields(type(s))
+            kinds = settings_fields(type(s))
             if key in kinds:
                 out[n] = replace(s, **{key: _convert(key, text, kinds[key])})
                 break
         else:
-            valid = sorted(k for s in out for k in ex.settings_fields(type(s)))
+            valid = sorted(k for s in out for k in settings_fields(type(s)))
             raise ValueError(f"--set {key}: unknown key; valid keys: {', '.join(valid)}")
     return out
 
 
 def build_parser() -> argparse.ArgumentParser:
+    names = sorted(EXPERIMENTS)
     parser = _Parser(
         prog="python -m lab",
         description="pneumatic-lab: simulate the Bobrow & McDonell pneumatic 3R arm.",
         epilog=(
-            "simulate EXPERIMENT --out RUN.csv [--duration S] [--controller NAME] [--seed N] [--set KEY=VALUE ...]: "
-            f"experiments {', '.join(sorted(ex.EXPERIMENT_SETTINGS))}; "
-            "see 'python -m lab simulate --help' for every option and --set key."
+            "simulate EXPERIMENT --out RUN.csv [--plant ideal|bench] [--duration S] [--controller NAME] [--outer NAME] "
+            "[--joint J] [--amplitude-nm A] [--frequency-hz F] [--force-n F] [--seed N] [--set KEY=VALUE ...]: "
+            f"experiments {', '.join(names)}; see 'python -m lab simulate --help' for every option and --set key."
         ),
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    keys = "; ".join(
-        f"{name}: {', '.join(ex.settings_fields(cls))}"
-        for name, cls in [("plant", ex.PlantSettings)] + list(ex.EXPERIMENT_SETTINGS.items())
-    )
+    groups = [("plant", PlantSettings)] + [(n, EXPERIMENTS[n].settings) for n in names]
+    keys = "; ".join(f"{name}: {', '.join(settings_fields(cls))}" for name, cls in groups)
     sim = sub.add_parser(
         "simulate",
         help="simulate an experiment and write a run (CSV + JSON sidecar, LOG_FORMAT.md)",
         description="Simulate one experiment of the arm and write a run in LOG_FORMAT.md: RUN.csv and RUN.json beside it.",
         epilog=f"Keys for --set, by group: {keys}.",
     )
-    sim.add_argument("experiment", choices=sorted(ex.EXPERIMENT_SETTINGS), metavar="EXPERIMENT", help="one of: %(choices)s")
+    sim.add_argument("experiment", choices=names, metavar="EXPERIMENT", help="one of: %(choices)s")
     sim.add_argument(
         "--out", required=True, type=Path, metavar="RUN.csv", help="the run's CSV file; the sidecar RUN.json is written beside it"
     )
-    sim.add_argument("--duration", type=float, metavar="S", help="simulated time in seconds (default: the experiment's)")
     sim.add_argument(
-        "--controller",
-        choices=sorted(ex.TORQUE_CONTROLLERS),
-        metavar="NAME",
-        help="torque loop for torque_sine: %(choices)s (default nonlinear); valve tests hold a constant current",
+        "--plant",
+        choices=sorted(PLANTS),
+        default="bench",
+        help="ideal: the controllers' own model; bench: 40 Hz spool, +-10 mA driver, seal friction (default bench)",
     )
+    for option, field, kind, metavar, text in FIELD_OPTIONS:
+        sim.add_argument(option, dest=field, type=kind, metavar=metavar, help=text)
     sim.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
     sim.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a setting, e.g. --set frequency_hz=5 --set valve_dynamics=true (repeatable; keys below)",
+        help="override a setting, e.g. --set frequency_hz=5 --set valve_dynamics=false (repeatable; keys below)",
     )
     sim.set_defaults(subparser=sim)
     return parser
@@ -102,23 +115,26 @@ def cmd_simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
         parser.error(f"--out {args.out}: the run file must end in .csv")
     if not args.out.parent.is_dir():
         parser.error(f"--out {args.out}: directory {args.out.parent} does not exist")
-    settings = ex.EXPERIMENT_SETTINGS[args.experiment]()
-    if args.duration is not None:
+    experiment = EXPERIMENTS[args.experiment]
+    settings = experiment.settings()
+    fields = settings_fields(experiment.settings)
+    for option, field, *_ in FIELD_OPTIONS:
+        value = getattr(args, field)
+        if value is None:
+            continue
+        if field not in fields:
+            users = sorted(n for n, e in EXPERIMENTS.items() if field in settings_fields(e.settings))
+            parser.error(f"{option} applies to {', '.join(users)}, not {args.experiment}")
         try:
-            settings = replace(settings, duration_s=args.duration)
+            settings = replace(settings, **{field: value})
         except ValueError as e:
-            parser.error(f"--duration: {e}")
-    if args.controller is not None and args.experiment != "torque_sine":
-        parser.error(f"--controller applies to torque_sine, not {args.experiment}")
+            parser.error(f"{option}: {e}")
     try:
-        plant, settings = apply_sets(args.set, ex.PlantSettings(), settings)
+        plant, settings = apply_sets(args.set, PLANTS[args.plant], settings)
     except ValueError as e:
         parser.error(str(e))
     try:
-        if args.experiment == "torque_sine":
-            result, meta = ex.run_torque_sine(settings, plant, args.controller or "nonlinear", args.seed)
-        else:
-            result, meta = ex.run_valve_test(args.experiment, settings, plant, args.seed)
+        result, meta = experiment.run(settings, plant, args.seed)
     except ValueError as e:
         parser.error(str(e))
     write_run(args.out, result.columns, meta)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -371,7 +372,7 @@ def test_simulator_raises_on_bad_initial_state_and_non_finite_current():
 def test_huge_gain_stays_bounded_or_raises(controller):
     settings = TorqueSineSettings(kp_ma_per_nm=1e4, k_tau_per_s=1e5, duration_s=0.5, frequency_hz=5.0)
     try:
-        res, _ = run_torque_sine(settings, PlantSettings(valve_dynamics=True), controller=controller)
+        res, _ = run_torque_sine(replace(settings, controller=controller), PlantSettings(valve_dynamics=True))
     except SimulationDiverged as e:
         assert re.search(r"t = \d", str(e))
         return

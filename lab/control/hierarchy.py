@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lab.control.torque import EncoderVelocity, NonlinearTorque
+from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque
 from lab.errors import SimulationDiverged
 from lab.sim.sensors import Measurement
 
@@ -17,7 +17,7 @@ from lab.sim.sensors import Measurement
 class TorqueHierarchy:
     """Level 1 under any outer law: ``currents(m, tau_d)`` -> valve currents [mA]."""
 
-    def __init__(self, torque_loop: NonlinearTorque, effort_nm) -> None:
+    def __init__(self, torque_loop: NonlinearTorque | ProportionalTorque, effort_nm) -> None:
         self.torque_loop = torque_loop
         self.effort = np.asarray(effort_nm, dtype=float)
         self.velocity = EncoderVelocity()

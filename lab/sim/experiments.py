@@ -7,7 +7,7 @@ are plain frozen dataclasses so the command line can set any field by name (``--
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from lab.control.open_loop import ConstantCurrent
 from lab.control.torque import NonlinearTorque, ProportionalTorque
@@ -31,6 +31,24 @@ def _require(ok: bool, field: str, value, why: str) -> None:
 
 def _finite_positive(field: str, value: float) -> None:
     _require(math.isfinite(value) and value > 0, field, value, "must be a finite positive number")
+
+
+TORQUE_CONTROLLERS = ("nonlinear", "proportional")
+
+
+def check_torque_loop(s) -> None:
+    """Validate the torque-loop fields (controller, k_tau_per_s, kp_ma_per_nm) of a settings object."""
+    _require(s.controller in TORQUE_CONTROLLERS, "controller", s.controller, f"must be one of {', '.join(TORQUE_CONTROLLERS)}")
+    for name in ("k_tau_per_s", "kp_ma_per_nm"):
+        v = getattr(s, name)
+        _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
+
+
+def make_torque_loop(params: RobotParams, s) -> NonlinearTorque | ProportionalTorque:
+    """The torque loop a settings object names: the law (17) with K, or i = K_P (tau_d - tau)."""
+    if s.controller == "nonlinear":
+        return NonlinearTorque(params, s.k_tau_per_s)
+    return ProportionalTorque(params, s.kp_ma_per_nm)
 
 
 @dataclass(frozen=True)
@@ -80,6 +98,7 @@ class TorqueSineSettings:
     joint: int = 1
     amplitude_nm: float = 10.0
     frequency_hz: float = 1.0
+    controller: str = "nonlinear"  #: torque loop: nonlinear (17) or proportional
     k_tau_per_s: float = 40.0  #: nonlinear law's K (17)
     kp_ma_per_nm: float = 1.0  #: proportional law's K_P
     p_mean_fraction: float = 0.55  #: initial chamber pressures as a fraction of the supply
@@ -87,6 +106,7 @@ class TorqueSineSettings:
 
     def __post_init__(self) -> None:
         _require(self.joint in ALL_JOINTS, "joint", self.joint, "must be 1, 2 or 3")
+        check_torque_loop(self)
         _require(
             math.isfinite(self.amplitude_nm) and 0 <= self.amplitude_nm <= 110.0,
             "amplitude_nm",
@@ -99,15 +119,8 @@ class TorqueSineSettings:
             self.frequency_hz,
             "must be in 0..100 Hz",
         )
-        for name in ("k_tau_per_s", "kp_ma_per_nm"):
-            v = getattr(self, name)
-            _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
         _require(0.2 <= self.p_mean_fraction <= 0.95, "p_mean_fraction", self.p_mean_fraction, "must be in 0.2..0.95")
         _finite_positive("duration_s", self.duration_s)
-
-
-EXPERIMENT_SETTINGS = {"valve_fill": ValveTestSettings, "valve_exhaust": ValveTestSettings, "torque_sine": TorqueSineSettings}
-TORQUE_CONTROLLERS = {"nonlinear": NonlinearTorque, "proportional": ProportionalTorque}
 
 
 #: The two plants of the paper's story: the controller's own model, and the bench the paper
@@ -210,17 +223,13 @@ def run_valve_test(experiment: str, s: ValveTestSettings, ps: PlantSettings, see
     return result, meta
 
 
-def run_torque_sine(
-    s: TorqueSineSettings, ps: PlantSettings, controller: str = "nonlinear", seed: int = 0
-) -> tuple[SimResult, dict]:
+def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E2: a sine torque reference on one joint, every joint locked at mid-stroke."""
-    if controller not in TORQUE_CONTROLLERS:
-        raise ValueError(f"controller must be one of {sorted(TORQUE_CONTROLLERS)}, got {controller!r}")
     plant = make_plant(ps, ALL_JOINTS)
     params = plant.params
     p0 = s.p_mean_fraction * ps.p_supply_pa
     x0 = plant.initial_state(mid_stroke_q(params), [p0] * N_JOINTS, [p0] * N_JOINTS)
-    ctrl = NonlinearTorque(params, s.k_tau_per_s) if controller == "nonlinear" else ProportionalTorque(params, s.kp_ma_per_nm)
+    ctrl = make_torque_loop(params, s)
     w = 2.0 * math.pi * s.frequency_hz
     jt = s.joint - 1
 
@@ -241,8 +250,3 @@ def run_torque_sine(
         f"{s.amplitude_nm:g} N·m, {s.frequency_hz:g} Hz sine on joint {s.joint}, arm held stationary",
     )
     return result, meta
-
-
-def settings_fields(cls) -> dict[str, type]:
-    """Field name -> type of a settings dataclass (for the command line's --set)."""
-    return {f.name: f.type for f in fields(cls)}

@@ -11,9 +11,18 @@ import numpy as np
 from lab.control.hierarchy import TorqueHierarchy
 from lab.control.hybrid import HybridForce, HybridGains
 from lab.control.references import FivePoseTrajectory, TableCircle
-from lab.control.torque import NonlinearTorque
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
-from lab.sim.experiments import PlantSettings, _finite_positive, _require, balanced_pressures, make_plant, make_simulator, sidecar
+from lab.sim.experiments import (
+    PlantSettings,
+    _finite_positive,
+    _require,
+    balanced_pressures,
+    check_torque_loop,
+    make_plant,
+    make_simulator,
+    make_torque_loop,
+    sidecar,
+)
 from lab.sim.plant import TableContact
 from lab.sim.simulator import SimResult
 
@@ -25,7 +34,9 @@ class TrajectorySettings:
     """E3: poses (a)-(e) and back, 2 s quintic moves with 0.5 s dwells (12.5 s)."""
 
     outer: str = "slotine_li"  #: computed_torque or slotine_li
+    controller: str = "nonlinear"  #: torque loop: nonlinear (17) or proportional
     k_tau_per_s: float = 40.0  #: torque loop K of (17)
+    kp_ma_per_nm: float = 1.0  #: proportional torque loop K_P
     omega_rad_s: float = 15.0  #: computed torque: K_p = omega^2, K_v = 2 omega
     lambda_per_s: float = 8.0  #: Slotine-Li Lambda
     kd_scale: float = 1.0  #: Slotine-Li K_D = kd_scale * (8, 15, 4) N m s/rad
@@ -33,7 +44,8 @@ class TrajectorySettings:
 
     def __post_init__(self) -> None:
         _require(self.outer in OUTER_LOOPS, "outer", self.outer, f"must be one of {', '.join(OUTER_LOOPS)}")
-        for name in ("k_tau_per_s", "omega_rad_s", "lambda_per_s", "kd_scale"):
+        check_torque_loop(self)
+        for name in ("omega_rad_s", "lambda_per_s", "kd_scale"):
             v = getattr(self, name)
             _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
         _finite_positive("duration_s", self.duration_s)
@@ -45,7 +57,9 @@ class HybridSettings:
 
     force_n: float = 50.0  #: normal force on the table [N]
     laps: float = 3.0
+    controller: str = "nonlinear"  #: torque loop: nonlinear (17) or proportional
     k_tau_per_s: float = 60.0
+    kp_ma_per_nm: float = 1.0  #: proportional torque loop K_P
     kp_per_s2: float = 900.0
     kv_per_s: float = 60.0
     table_friction: float = 0.1  #: Teflon on the table
@@ -53,7 +67,8 @@ class HybridSettings:
 
     def __post_init__(self) -> None:
         _require(math.isfinite(self.force_n) and 0 <= self.force_n <= 400.0, "force_n", self.force_n, "must be in 0..400 N")
-        for name in ("laps", "k_tau_per_s", "kp_per_s2", "kv_per_s", "table_friction"):
+        check_torque_loop(self)
+        for name in ("laps", "kp_per_s2", "kv_per_s", "table_friction"):
             v = getattr(self, name)
             _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
         _finite_positive("duration_s", self.duration_s)
@@ -70,7 +85,7 @@ def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> t
         outer = ComputedTorque(arm, ComputedTorqueGains(s.omega_rad_s))
     else:
         outer = SlotineLi(arm, SlotineLiGains(s.lambda_per_s, tuple(s.kd_scale * k for k in (8.0, 15.0, 4.0))))
-    torque_loop = NonlinearTorque(params, s.k_tau_per_s)
+    torque_loop = make_torque_loop(params, s)
     level1 = TorqueHierarchy(torque_loop, arm.effort_nm)
     lo, hi = arm.q_lower_rad, arm.q_upper_rad
 
@@ -102,7 +117,7 @@ def run_hybrid_force(s: HybridSettings, ps: PlantSettings, seed: int = 0) -> tup
     q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])  # elbow up
     x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, arm.gravity(q0)))
     outer = HybridForce(arm, HybridGains(s.kp_per_s2, s.kv_per_s))
-    torque_loop = NonlinearTorque(params, s.k_tau_per_s)
+    torque_loop = make_torque_loop(params, s)
     level1 = TorqueHierarchy(torque_loop, arm.effort_nm)
 
     def policy(m):
