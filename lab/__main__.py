@@ -1,4 +1,4 @@
-"""The command line: ``python -m lab simulate EXPERIMENT --out RUN.csv [...]``."""
+"""The command line: ``python -m lab simulate | reproduce | identify-valve ...``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import typing
 from dataclasses import replace
 from pathlib import Path
 
+from lab import identify, reproduce
 from lab.errors import LabError
 from lab.sim.catalog import EXPERIMENTS, settings_fields
 from lab.sim.experiments import PLANTS, TORQUE_CONTROLLERS, PlantSettings
@@ -104,7 +105,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a setting, e.g. --set frequency_hz=5 --set valve_dynamics=false (repeatable; keys below)",
     )
-    sim.set_defaults(subparser=sim)
+    sim.set_defaults(handler=lambda args: cmd_simulate(args, sim))
+    rep = sub.add_parser(
+        "reproduce",
+        help="reproduce the paper's experiments E1-E4: results.json, figures, claims table",
+        description="Run E1-E4 of MODEL.md §6 and write DIR/results.json, DIR/claims.md and PNG figures.",
+    )
+    reproduce.add_arguments(rep)
+    rep.set_defaults(handler=reproduce.run)
+    idv = sub.add_parser(
+        "identify-valve",
+        help="fit the orifice law (14) and the surfaces (15)-(16) to valve_fill/valve_exhaust runs",
+        description="Identify the servovalve flow from valve test runs (DIAGNOSIS.md): DIR/valve.json and DIR/report.html.",
+    )
+    identify.add_arguments(idv)
+    idv.set_defaults(handler=identify.run)
     return parser
 
 
@@ -148,12 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        if args.command == "simulate":
-            return cmd_simulate(args, args.subparser)
+        return args.handler(args)
     except LabError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    return 2
 
 
 if __name__ == "__main__":

@@ -93,11 +93,13 @@ class ValveTestSettings:
 
 @dataclass(frozen=True)
 class TorqueSineSettings:
-    """E2: tau_d = A sin(2 pi f t) on one joint, the arm held still at mid-stroke."""
+    """E2: tau_d = offset + A sin(2 pi f t) on one joint, the arm held still (mid-stroke by default)."""
 
     joint: int = 1
     amplitude_nm: float = 10.0
     frequency_hz: float = 1.0
+    offset_nm: float = 0.0  #: constant part of tau_d; with amplitude 0, a torque step at t = 0
+    stroke_fraction: float = 0.5  #: piston position of the driven joint, 0 = A end .. 1 = B end
     controller: str = "nonlinear"  #: torque loop: nonlinear (17) or proportional
     k_tau_per_s: float = 40.0  #: nonlinear law's K (17)
     kp_ma_per_nm: float = 1.0  #: proportional law's K_P
@@ -119,6 +121,13 @@ class TorqueSineSettings:
             self.frequency_hz,
             "must be in 0..100 Hz",
         )
+        _require(
+            math.isfinite(self.offset_nm) and abs(self.offset_nm) <= 110.0,
+            "offset_nm",
+            self.offset_nm,
+            "must be in -110..110 N m",
+        )
+        _require(0.0 <= self.stroke_fraction <= 1.0, "stroke_fraction", self.stroke_fraction, "must be in 0..1")
         _require(0.2 <= self.p_mean_fraction <= 0.95, "p_mean_fraction", self.p_mean_fraction, "must be in 0.2..0.95")
         _finite_positive("duration_s", self.duration_s)
 
@@ -224,11 +233,14 @@ def run_valve_test(experiment: str, s: ValveTestSettings, ps: PlantSettings, see
 
 
 def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
-    """E2: a sine torque reference on one joint, every joint locked at mid-stroke."""
+    """E2: a sine torque reference on one joint, every joint locked (the driven one at ``stroke_fraction``)."""
     plant = make_plant(ps, ALL_JOINTS)
     params = plant.params
     p0 = s.p_mean_fraction * ps.p_supply_pa
-    x0 = plant.initial_state(mid_stroke_q(params), [p0] * N_JOINTS, [p0] * N_JOINTS)
+    q = mid_stroke_q(params)
+    cyl = params.cylinders[s.joint - 1]
+    q[s.joint - 1] = cyl.q_a_end_rad + s.stroke_fraction * cyl.theta_max_rad
+    x0 = plant.initial_state(q, [p0] * N_JOINTS, [p0] * N_JOINTS)
     ctrl = make_torque_loop(params, s)
     w = 2.0 * math.pi * s.frequency_hz
     jt = s.joint - 1
@@ -236,7 +248,7 @@ def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, seed: int = 0) -> 
     def policy(m):
         tau = [0.0] * N_JOINTS
         dtau = [0.0] * N_JOINTS
-        tau[jt] = s.amplitude_nm * math.sin(w * m.t)
+        tau[jt] = s.offset_nm + s.amplitude_nm * math.sin(w * m.t)
         dtau[jt] = s.amplitude_nm * w * math.cos(w * m.t)
         return ctrl.current_ma(m, tau, dtau), tau
 
@@ -247,6 +259,7 @@ def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, seed: int = 0) -> 
         ps,
         plant,
         {"name": ctrl.name, "gains": ctrl.gains()},
-        f"{s.amplitude_nm:g} N·m, {s.frequency_hz:g} Hz sine on joint {s.joint}, arm held stationary",
+        f"{s.amplitude_nm:g} N·m, {s.frequency_hz:g} Hz sine (offset {s.offset_nm:g} N·m) on joint {s.joint} "
+        f"at {100 * s.stroke_fraction:.0f} % stroke, arm held stationary",
     )
     return result, meta
