@@ -6,7 +6,7 @@ chamber pressure gives flow samples by (6) with the chamber's volume known:
     u_k = (V_k (dP/dt)_k + k P_k (dV/dt)_k) / (k - 1)            [W, into the chamber]
 
 (the second term vanishes with the joint locked, as LOG_FORMAT.md's valve tests are). dP/dt
-comes from a cubic Savitzky-Golay differentiator (the logged pressures carry ~300 Pa of noise),
+comes from a quadratic Savitzky-Golay differentiator over ~60 ms (the logged pressures carry ~300 Pa of noise),
 and samples within :data:`END_BAND` of the chamber's end pressure, where dP/dt is noise, are
 dropped. Fill samples are taken to the nominal-supply frame ``p ps0/ps``, ``u ps0/ps`` (the
 homogeneity of (15), :func:`lab.model.valve.fill_factor_w`) with the measured ``ps`` when the
@@ -26,7 +26,8 @@ surfaces, of (14) with the joint's linear area, and of (14) with per-current are
 area linearity, the largest deviation of the per-current A_e from their least-squares line
 through the origin, % of the largest A_e.
 
-:func:`identify` is the API, :func:`write_outputs` writes ``valve.json`` and ``report.html``,
+:func:`identify` is the API, :func:`write_outputs` writes ``valve.json`` and ``report.html``
+(:func:`figure_pngs` gives its figures as PNG bytes),
 :func:`add_arguments` / :func:`run` are the ``identify-valve`` command.
 """
 
@@ -37,9 +38,7 @@ import base64
 import html
 import io
 import math
-import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,15 +52,15 @@ from lab.logs import VALVE_EXPERIMENTS, Run, read_run
 from lab.model.chamber import volume_rate_a_m3_s, volumes_m3
 from lab.model.valve import orifice_mass_flow_kg_s
 from lab.params import RobotParams, load_params
-from lab.valve_file import CHAMBERS, DIRECTIONS, FORMAT, check_valve_data, write_valve_file
+from lab.valve_file import CHAMBERS, DIRECTIONS, FORMAT, check_valve_data, write_text_atomic, write_valve_file
 
 ROBOT = "pneumatic_3r"
 GAMMA_DEFAULT = 0.15  #: gamma when fixed, or when a joint's runs cannot identify it [-]
 GAMMA_SEARCH = (0.0, 0.5)  #: bounds of the fitted gamma (h monotone, "approximately linear") [-]
 END_BAND = 0.03  #: drop samples within this fraction of (P_s - P_atm) of the end pressure [-]
-SMOOTH_S = 0.05  #: Savitzky-Golay window, about this long [s] ...
+SMOOTH_S = 0.06  #: Savitzky-Golay window, about this long [s] ...
 WINDOW_RANGE = (15, 31)  #: ... and clipped to this many samples (odd)
-POLYORDER = 3  #: of the Savitzky-Golay fit
+POLYORDER = 2  #: of the Savitzky-Golay fit (its slope at the centre equals the cubic's)
 CURRENT_TOL = 0.05  #: rows whose logged current is within this fraction (+ 0.01 mA) of the test's
 
 PathKey = tuple[int, str, str]  #: (joint 1..3, chamber "a"/"b", "fill"/"exhaust")
@@ -69,6 +68,11 @@ PathKey = tuple[int, str, str]  #: (joint 1..3, chamber "a"/"b", "fill"/"exhaust
 
 class IdentificationError(LabError, ValueError):
     """The runs cannot be identified (not a valve test, no usable samples); names the file."""
+
+
+def not_a_valve_test(where: str, experiment: str) -> str:
+    """The message for a run that is not a valve_fill / valve_exhaust run."""
+    return f"{where}: experiment is {experiment!r}, not a valve test ({' or '.join(VALVE_EXPERIMENTS)})"
 
 
 def current_shape(s: np.ndarray, gamma: float) -> np.ndarray:
@@ -182,14 +186,14 @@ def flow_samples(run: Run, params: RobotParams) -> RunSamples:
     """The flow samples of one valve-test run (module docstring). Raises IdentificationError."""
     where = str(run.csv_path)
     if run.experiment not in VALVE_EXPERIMENTS:
-        raise IdentificationError(f"{where}: experiment is {run.experiment!r}, not a valve test ({' or '.join(VALVE_EXPERIMENTS)})")
+        raise IdentificationError(not_a_valve_test(where, run.experiment))
     if run.robot != ROBOT:
         raise IdentificationError(f"{where}: robot is {run.robot!r}; only {ROBOT!r} has known chamber volumes")
     test = run.meta["valve_test"]
     joint, chamber, i_test = int(test["joint"]), test["chamber"], float(test["current_ma"])
     direction = "fill" if run.experiment == "valve_fill" else "exhaust"
     air, cyl, valve = params.air, params.cylinders[joint - 1], params.valves[joint - 1]
-    k, ps0 = air.k, valve.p_supply_nominal_pa
+    k = air.k
     p_atm, t_s = float(run.meta["ambient"]["p_atm_pa"]), float(run.meta["ambient"]["T_K"])
     supply = float(run.meta["supply_pressure_pa"])
     cpt = air.cp_j_per_kg_k * t_s
@@ -361,7 +365,9 @@ def identify(runs: Sequence[Run], gamma: float | None = None, params: RobotParam
                 per_current[m] = ae * path.phi[m]
             ia, aa = np.asarray(currents), np.asarray(areas)
             line = _ls_scale(ia, aa)
-            linearity = 100.0 * float(np.max(np.abs(aa - line * ia))) / float(np.max(aa)) if len(ia) >= 2 and max(aa) > 0 else None
+            linearity = (
+                100.0 * float(np.max(np.abs(aa - line * ia))) / float(np.max(aa)) if len(ia) >= 2 and max(aa) > 0 else None
+            )
             fits[key[1:]] = PathFit(
                 joint=joint,
                 chamber=key[1],
@@ -385,14 +391,16 @@ def identify(runs: Sequence[Run], gamma: float | None = None, params: RobotParam
 # --------------------------------------------------------------------------------- outputs
 
 
-def _png(fig) -> str:
+def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+    return buf.getvalue()
 
 
-def _figures(ident: Identification) -> list[tuple[str, str]]:
-    """(caption, data URI) of the Fig. 2 / Fig. 3 style plots and of A_e against current."""
+def figure_pngs(ident: Identification) -> list[tuple[str, bytes]]:
+    """(caption, PNG bytes) of the three report figures, in this order: Fig. 2 style (samples and
+    the best orifice law (14) per current), Fig. 3 style (samples and the fitted surfaces
+    (15)-(16)), and A_e against current with its lines through the origin."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -416,7 +424,8 @@ def _figures(ident: Identification) -> list[tuple[str, str]]:
                 pp = smp.p_pa[order]
                 if kind == "orifice":
                     n = fit.currents_ma.index(round(abs(smp.current_ma), 6))
-                    ax.plot(pp / 1e3, fit.areas_m2[n] * smp.orifice_w_per_m2[order], "-", color=col, lw=1.2)
+                    u = fit.areas_m2[n] * smp.orifice_w_per_m2[order]
+                    ax.plot(pp / 1e3, u, "-", color=col, lw=1.2, label=f"{abs(smp.current_ma):.2f} mA")
                 else:
                     r = smp.ps_pa[order] / ident.p_supply_nominal_pa if fit.direction == "fill" else 1.0
                     x = pp / r
@@ -424,11 +433,13 @@ def _figures(ident: Identification) -> list[tuple[str, str]]:
                     u = r * current_shape(np.asarray(smp.s), jf.gamma) * (c[0] + (c[1] + c[2] * x) * x)
                     ax.plot(pp / 1e3, u, "-", color=col, lw=1.2, label=f"{abs(smp.current_ma):.2f} mA")
             misfit = fit.orifice_per_current_rms_pct if kind == "orifice" else fit.surface_rms_pct
-            ax.set_title(f"joint {fit.joint} chamber {fit.chamber} {fit.direction}: rms misfit {misfit:.1f} % of peak", fontsize=9)
+            ax.set_title(
+                f"joint {fit.joint} chamber {fit.chamber} {fit.direction}: rms misfit {misfit:.1f} % of peak", fontsize=9
+            )
             ax.set_xlabel("chamber pressure [kPa abs]")
             ax.set_ylabel("u [W]")
             ax.grid(alpha=0.3)
-            if kind == "surface" and len(runs) <= 12:
+            if len(runs) <= 12:
                 ax.legend(fontsize=7, ncol=2)
         fig.tight_layout()
         caption = (
@@ -451,7 +462,9 @@ def _figures(ident: Identification) -> list[tuple[str, str]]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    out.append(("Effective area A_e of (14) at each current, its line through the origin per path, and the joint's (dashed)", _png(fig)))
+    out.append(
+        ("Effective area A_e of (14) at each current, its line through the origin per path, and the joint's (dashed)", _png(fig))
+    )
     plt.close(fig)
     return out
 
@@ -481,14 +494,18 @@ def report_html(ident: Identification) -> str:
         for s in ident.samples
     )
     notes = "".join(f"<li>{e(n)}</li>" for n in ident.notes) or "<li>none</li>"
-    figs = "".join(f'<figure><img src="{uri}" alt="{e(cap)}"><figcaption>{e(cap)}</figcaption></figure>' for cap, uri in _figures(ident))
+    figs = "".join(
+        f'<figure><img src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}" alt="{e(cap)}">'
+        f"<figcaption>{e(cap)}</figcaption></figure>"
+        for cap, png in figure_pngs(ident)
+    )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Valve identification</title>
 <style>body{{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}}
 table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:.2em .5em;font-size:.9em}}
 img{{max-width:100%}}figcaption{{font-size:.9em;color:#444}}</style></head><body>
 <h1>Valve identification (Section IV)</h1>
-<p>Flow samples u = (V dP/dt + k P dV/dt)/(k-1) by (6), dP/dt from a cubic Savitzky-Golay
+<p>Flow samples u = (V dP/dt + k P dV/dt)/(k-1) by (6), dP/dt from a quadratic Savitzky-Golay
 differentiator; samples within {END_BAND:.0%} of (P<sub>s</sub> - P<sub>atm</sub>) of the end pressure
 dropped; fills in the nominal-supply frame p P<sub>s0</sub>/P<sub>s</sub> (P<sub>s0</sub> =
 {ident.p_supply_nominal_pa:.0f} Pa). Misfits are RMS over all samples of a path, in % of that path's
@@ -496,25 +513,16 @@ peak |u|. Area linearity: the largest deviation of the per-current A<sub>e</sub>
 least-squares line through the origin, % of the largest A<sub>e</sub>.</p>
 <h2>Paths</h2><table><tr><th>joint</th><th>chamber</th><th>direction</th><th>currents</th><th>samples</th>
 <th>peak |u| [W]</th><th>surfaces (15)-(16) misfit [%]</th><th>orifice (14), linear A<sub>e</sub>, misfit [%]</th>
-<th>orifice (14), A<sub>e</sub> per current, misfit [%]</th><th>A<sub>e</sub> linearity [%]</th><th>poly_w [W, W/Pa, W/Pa²]</th></tr>{rows}</table>
-<h2>Joints</h2><table><tr><th>joint</th><th>gamma</th><th>orifice area [m²/mA]</th><th>A<sub>e</sub> at i<sub>max</sub> [mm²]</th></tr>{joints}</table>
+<th>orifice (14), A<sub>e</sub> per current, misfit [%]</th><th>A<sub>e</sub> linearity [%]</th>
+<th>poly_w [W, W/Pa, W/Pa²]</th></tr>{rows}</table>
+<h2>Joints</h2><table><tr><th>joint</th><th>gamma</th><th>orifice area [m²/mA]</th>
+<th>A<sub>e</sub> at i<sub>max</sub> [mm²]</th></tr>{joints}</table>
 <h2>Notes</h2><ul>{notes}</ul>
 {figs}
 <h2>Runs</h2><table><tr><th>run</th><th>joint</th><th>chamber</th><th>direction</th><th>current [mA]</th>
 <th>samples used</th><th>dropped</th><th>window</th></tr>{runs}</table>
 </body></html>
 """
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_outputs(ident: Identification, out_dir: str | Path) -> tuple[Path, Path]:
@@ -528,7 +536,7 @@ def write_outputs(ident: Identification, out_dir: str | Path) -> tuple[Path, Pat
     text = report_html(ident)
     out.mkdir(parents=True, exist_ok=True)
     write_valve_file(out / "valve.json", doc)
-    _write_text_atomic(out / "report.html", text)
+    write_text_atomic(out / "report.html", text)
     return out / "valve.json", out / "report.html"
 
 
@@ -547,15 +555,25 @@ def _gamma_arg(text: str) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``python -m lab identify-valve``."""
-    parser.add_argument("runs", nargs="+", type=Path, metavar="RUN.csv", help="valve_fill / valve_exhaust runs (sidecars beside them)")
+    parser.add_argument(
+        "runs", nargs="+", type=Path, metavar="RUN.csv", help="valve_fill / valve_exhaust runs (sidecars beside them)"
+    )
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="writes DIR/valve.json and DIR/report.html")
     parser.add_argument(
-        "--gamma", type=_gamma_arg, default=None, metavar="FIXED", help="fix gamma of h(s) (default: fitted per joint in [0, 0.5))"
+        "--gamma",
+        type=_gamma_arg,
+        default=None,
+        metavar="FIXED",
+        help="fix gamma of h(s) (default: fitted per joint in [0, 0.5))",
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    """Read the runs, identify, write DIR/valve.json and DIR/report.html; 0, or 2 on a bad run."""
+    """Read the runs, identify, write DIR/valve.json and DIR/report.html.
+
+    Returns 0; 2 (one ``error:`` line on stderr naming the file, nothing written) for a run that
+    does not follow LOG_FORMAT.md or is not a usable valve test; 1 when DIR cannot be written.
+    """
     runs = []
     for path in args.runs:
         try:
@@ -564,19 +582,22 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
         if r.experiment not in VALVE_EXPERIMENTS:
-            print(f"error: {path}: experiment is {r.experiment!r}, not a valve test ({' or '.join(VALVE_EXPERIMENTS)})", file=sys.stderr)
+            print(f"error: {not_a_valve_test(str(path), r.experiment)}", file=sys.stderr)
             return 2
         runs.append(r)
         vt = r.meta["valve_test"]
-        print(f"read {path}: {r.experiment} joint {vt['joint']} chamber {vt['chamber']} at {vt['current_ma']:+.4f} mA, {r.n_samples} samples")
-    print(f"fitting {len(runs)} run(s) ({'gamma fixed at ' + str(args.gamma) if args.gamma is not None else 'gamma fitted per joint'}) ...")
+        test = f"joint {vt['joint']} chamber {vt['chamber']} at {vt['current_ma']:+.4f} mA"
+        print(f"read {path}: {r.experiment} {test}, {r.n_samples} samples")
+    mode = "gamma fitted per joint" if args.gamma is None else f"gamma fixed at {args.gamma:g}"
+    print(f"fitting {len(runs)} run(s) ({mode}) ...")
     try:
         ident = identify(runs, gamma=args.gamma)
     except IdentificationError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     for jf in ident.joints.values():
-        print(f"joint {jf.joint}: gamma {jf.gamma:.4f} ({'fitted' if jf.gamma_fitted else 'fixed'}), orifice area {jf.orifice_area_m2_per_ma:.4g} m^2/mA")
+        how = "fitted" if jf.gamma_fitted else "fixed"
+        print(f"joint {jf.joint}: gamma {jf.gamma:.4f} ({how}), orifice area {jf.orifice_area_m2_per_ma:.4g} m^2/mA")
     for f in ident.paths:
         lin = "–" if f.area_linearity_pct is None else f"{f.area_linearity_pct:.1f} %"
         print(
@@ -587,6 +608,10 @@ def run(args: argparse.Namespace) -> int:
     for n in ident.notes:
         print(f"note: {n}")
     print("writing the report ...")
-    valve, report = write_outputs(ident, args.out)
+    try:
+        valve, report = write_outputs(ident, args.out)
+    except OSError as e:
+        print(f"error: {args.out}: cannot write the outputs: {e.strerror or e}", file=sys.stderr)
+        return 1
     print(f"wrote {valve} and {report}")
     return 0

@@ -28,7 +28,7 @@ import json
 import math
 import numbers
 import os
-import tempfile
+import secrets
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -122,10 +122,10 @@ def check_valve_data(doc: Any, where: str) -> dict[int, JointEntry]:
                     )
                 paths[(ch, d)] = (float(poly[0]), float(poly[1]), float(poly[2]))
         gamma = entry.get("gamma")
-        if gamma is not None and not (_is_number(gamma) and 0.0 <= gamma < 1.0):
+        if "gamma" in entry and not (_is_number(gamma) and 0.0 <= gamma < 1.0):
             raise ParameterError(f"{where}: key '{base}.gamma' must be a number in [0, 1), got {gamma!r}")
         area = entry.get("orifice_area_m2_per_ma")
-        if area is not None and not (_is_number(area) and area > 0.0):
+        if "orifice_area_m2_per_ma" in entry and not (_is_number(area) and area > 0.0):
             raise ParameterError(
                 f"{where}: key '{base}.orifice_area_m2_per_ma' must be a positive number of m^2/mA, got {area!r}"
             )
@@ -214,11 +214,16 @@ def write_valve_file(path: str | Path, data: Mapping) -> None:
     text = json.dumps(valve_document(checked), indent=2) + "\n"
     if not path.parent.is_dir():
         raise ParameterError(f"{where}: directory {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    write_text_atomic(path, text)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a new temporary file beside ``path`` (mode per the umask), then move it there."""
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with open(tmp, "x", encoding="utf-8") as f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
