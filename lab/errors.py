@@ -15,3 +15,7 @@ class LogFormatError(LabError, ValueError):
 
 class SimulationDiverged(LabError, RuntimeError):
     """A simulated run left the physical range (NaN, pressure, velocity); the message names time and state."""
+
+
+class IdentificationError(LabError, ValueError):
+    """Runs that cannot be identified (not a valve test, no usable samples); names the file."""

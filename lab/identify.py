@@ -47,7 +47,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.signal import savgol_filter
 
-from lab.errors import LabError, LogFormatError
+from lab.errors import IdentificationError, LogFormatError
 from lab.logs import VALVE_EXPERIMENTS, Run, read_run
 from lab.model.chamber import volume_rate_a_m3_s, volumes_m3
 from lab.model.valve import orifice_mass_flow_kg_s
@@ -64,10 +64,6 @@ POLYORDER = 2  #: of the Savitzky-Golay fit (its slope at the centre equals the 
 CURRENT_TOL = 0.05  #: rows whose logged current is within this fraction (+ 0.01 mA) of the test's
 
 PathKey = tuple[int, str, str]  #: (joint 1..3, chamber "a"/"b", "fill"/"exhaust")
-
-
-class IdentificationError(LabError, ValueError):
-    """The runs cannot be identified (not a valve test, no usable samples); names the file."""
 
 
 def not_a_valve_test(where: str, experiment: str) -> str:

@@ -60,8 +60,7 @@ def measured_torques(cols) -> np.ndarray:
 
 def e1(ctx: Context) -> dict:
     """Valve fill identification (Figs. 2-3): 20 currents per direction on joint 1, chamber A."""
-    from lab import figures  # matplotlib loads only when figures are drawn
-    from lab.identify import identify
+    from lab.identify import figure_pngs, identify, write_outputs
 
     run_dir = ctx.out / "e1_runs"
     run_dir.mkdir(exist_ok=True)
@@ -80,8 +79,10 @@ def e1(ctx: Context) -> dict:
         ctx.log(f"E1: {len(currents)} {experiment} runs written")
     ident = identify([read_run(p) for p in paths])
     fill, exhaust = ident.path(1, "a", "fill"), ident.path(1, "a", "exhaust")
-    figures.valve_fits(ident, ctx.figure("fig02_orifice_fit.png"), ctx.figure("fig03_surface_fit.png"))
-    figures.orifice_area(ident, ctx.figure("fig02b_orifice_area.png"))
+    write_outputs(ident, ctx.out / "e1_identification")  # valve.json and report.html, as identify-valve writes
+    names = ("fig02_orifice_fit.png", "fig03_surface_fit.png", "fig02b_orifice_area.png")
+    for name, (_, png) in zip(names, figure_pngs(ident), strict=True):
+        ctx.figure(name).write_bytes(png)
     return {
         "orifice_misfit_pct": fill.orifice_per_current_rms_pct,
         "orifice_linear_area_misfit_pct": fill.orifice_rms_pct,

@@ -26,7 +26,7 @@ from lab.model.valve import orifice_mass_flow_kg_s
 from lab.params import load_params
 from lab.sim import experiments as ex
 from lab.sim.effects import Effect
-from lab.sim.iso_valve import DM3_PER_S_BAR, Iso6358Valve, iso6358_ratio_factor, run_iso_valve_test, run_valve_test_with_effects
+from lab.sim.iso_valve import DM3_PER_S_BAR, Iso6358Valve, iso6358_ratio_factor, run_iso_valve_test
 from lab.sim.plant import Plant, PlantOptions
 
 PARAMS = load_params()
@@ -338,7 +338,7 @@ def test_a_sagging_supply_is_taken_from_the_ps_column(tmp_path):
     runs = []
     for n, i in enumerate((3.0, 6.0, 10.0)):
         s = ex.ValveTestSettings(1, "a", i, 3.0)
-        result, meta = run_valve_test_with_effects("valve_fill", s, ex.PlantSettings(), (SupplySag(),), n)
+        result, meta = ex.run_valve_test("valve_fill", s, ex.PlantSettings(), n, effects=(SupplySag(),))
         write_run(tmp_path / f"sag{n}.csv", result.columns, meta)
         runs.append(read_run(tmp_path / f"sag{n}.csv"))
     assert np.min(runs[0]["ps"]) < 0.92 * PS0

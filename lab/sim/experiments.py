@@ -18,6 +18,7 @@ from lab.sim.effects import Friction, ValveDynamics
 from lab.sim.plant import Plant, PlantOptions, TableContact
 from lab.sim.sensors import Sensors
 from lab.sim.simulator import SimResult, Simulator
+from lab.valve_file import read_valve_file
 
 ALL_JOINTS = (1, 2, 3)
 #: Smallest current the 12-bit D/A can send but zero: half a code rounds up [mA].
@@ -62,6 +63,7 @@ class PlantSettings:
     friction: bool = False  #: joint friction of MODEL.md §7.1's typical magnitudes
     sensor_noise: bool = True  #: pressure and force noise (encoders always quantise)
     substeps: int = 0  #: RK4 steps per tick; 0 chooses them from the dynamics' rates
+    valve_file: str = ""  #: a valve.json (identify-valve) replacing the datasheet's surfaces, plant and controllers
 
     def __post_init__(self) -> None:
         _require(200.0 <= self.rate_hz <= 2000.0, "rate_hz", self.rate_hz, "must be in 200..2000 Hz")
@@ -157,9 +159,13 @@ def make_plant(
     params: RobotParams | None = None,
     arm: ArmModel | None = None,
     table: TableContact | None = None,
+    extra_effects: tuple = (),
 ) -> Plant:
+    """The plant of ``ps``; ``extra_effects`` come first (a valve-law effect overwrites the flows)."""
     params = (params or load_params()).with_supply(ps.p_supply_pa)
-    effects = []
+    if ps.valve_file:
+        params = read_valve_file(ps.valve_file, params)
+    effects = list(extra_effects)
     if ps.valve_dynamics:
         effects.append(ValveDynamics(params.spool.natural_hz, params.spool.damping, params.valves[0].i_max_ma))
     if ps.friction:
@@ -200,11 +206,13 @@ def sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict, 
     }
 
 
-def run_valve_test(experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
+def run_valve_test(
+    experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0, effects: tuple = ()
+) -> tuple[SimResult, dict]:
     """E1 (valve_fill / valve_exhaust): returns the result and the sidecar."""
     fill = experiment == "valve_fill"
     sign = 1.0 if (s.chamber == "a") == fill else -1.0  # positive current fills A and exhausts B
-    plant = make_plant(ps, ALL_JOINTS)
+    plant = make_plant(ps, ALL_JOINTS, extra_effects=effects)
     params, air = plant.params, plant.params.air
     q = mid_stroke_q(params)
     cyl = params.cylinders[s.joint - 1]

@@ -16,15 +16,14 @@ temperature (the adiabatic plant has no chamber temperature state), so ``Tu = T_
 Its ``flows`` hook overwrites ``sig.u_a`` / ``sig.u_b``: put it *first* among the effects
 that add to the flows (leakage, heat), after which they add on top of it. :func:`run_iso_valve_test`
 runs the E1 valve test with it, exactly as :func:`lab.sim.experiments.run_valve_test` does
-(:func:`run_valve_test_with_effects` with any other effects).
+(:func:`lab.sim.experiments.run_valve_test` takes any other effects).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-from lab.logs import FORMAT
 from lab.params import N_JOINTS, RobotParams
 from lab.sim.effects import Effect, Signals
 
@@ -134,47 +133,7 @@ def run_iso_valve_test(
     like every run's, does not say which valve made it.
     """
     from lab.params import load_params
+    from lab.sim.experiments import run_valve_test
 
     valve = valve or Iso6358Valve.for_params((params or load_params()).with_supply(ps.p_supply_pa))
-    return run_valve_test_with_effects(experiment, s, ps, (valve,), seed, params)
-
-
-def run_valve_test_with_effects(experiment: str, s, ps, effects: tuple[Effect, ...], seed: int = 0, params=None):
-    """:func:`~lab.sim.experiments.run_valve_test` with ``effects`` put first in the plant's effects."""
-    from lab.control.open_loop import ConstantCurrent
-    from lab.sim import experiments as ex
-    from lab.sim.plant import Plant
-
-    if experiment not in ("valve_fill", "valve_exhaust"):
-        raise ValueError(f"experiment must be valve_fill or valve_exhaust, got {experiment!r}")
-    fill = experiment == "valve_fill"
-    sign = 1.0 if (s.chamber == "a") == fill else -1.0  # positive current fills A and exhausts B
-    nominal = ex.make_plant(ps, ex.ALL_JOINTS, params)
-    plant = Plant(nominal.params, nominal.arm, replace(nominal.options, effects=tuple(effects) + nominal.options.effects))
-    air = plant.params.air
-    q = ex.mid_stroke_q(plant.params)
-    j = s.joint - 1
-    cyl = plant.params.cylinders[j]
-    q[j] = cyl.q_b_end_rad if s.chamber == "a" else cyl.q_a_end_rad  # chamber under test largest
-    p_mid = 0.5 * (air.p_atm_pa + ps.p_supply_pa)
-    pa, pb = [p_mid] * N_JOINTS, [p_mid] * N_JOINTS
-    start = air.p_atm_pa if fill else ps.p_supply_pa
-    pa[j], pb[j] = (start, air.p_atm_pa) if s.chamber == "a" else (air.p_atm_pa, start)
-    command = ConstantCurrent(s.joint, sign * s.current_ma)
-    held = command.currents_ma()
-    result = ex.make_simulator(plant, ps, seed).run(plant.initial_state(q, pa, pb), s.duration_s, lambda m: (held, []))
-    sent = float(result.columns[f"i{s.joint}"][0])
-    meta = {
-        "format": FORMAT,
-        "robot": "pneumatic_3r",
-        "experiment": experiment,
-        "sample_rate_hz": ps.rate_hz,
-        "locked_joints": list(plant.options.locked_joints),
-        "supply_pressure_pa": ps.p_supply_pa,
-        "ambient": {"p_atm_pa": air.p_atm_pa, "T_K": air.t_supply_k},
-        "contact": None,
-        "controller": {"name": command.name, "gains": command.gains()},
-        "description": f"{'fill' if fill else 'exhaust'} of joint {s.joint} chamber {s.chamber} at {sent:+.4f} mA",
-        "valve_test": {"joint": s.joint, "chamber": s.chamber, "current_ma": sent},
-    }
-    return result, meta
+    return run_valve_test(experiment, s, ps, seed, effects=(valve,))

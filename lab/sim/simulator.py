@@ -33,6 +33,12 @@ STEP_RATE_PRODUCT = 0.6
 Policy = Callable[[Measurement], tuple[list[float], list[float]]]
 
 
+def check_rate_hz(rate_hz: float) -> None:
+    """Raise ValueError unless the controller tick is within 200..2000 Hz."""
+    if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
+        raise ValueError(f"rate_hz = {rate_hz} outside the allowed {MIN_RATE_HZ:.0f}..{MAX_RATE_HZ:.0f} Hz")
+
+
 def choose_substeps(plant: Plant, q_rad, rate_hz: float, step_rate_product: float = STEP_RATE_PRODUCT) -> int:
     """Number of RK4 steps per tick so that h * max_rate <= ``step_rate_product``."""
     period = 1.0 / rate_hz
@@ -49,62 +55,89 @@ class SimResult:
     pressure_warnings: int  #: ticks x chambers more than 2 % outside [P_atm, P_s]
 
 
+class Simulation:
+    """A run in progress: :meth:`step` advances one tick and returns its log row.
+
+    The row holds :data:`MEASURED_COLUMNS` then the policy's reference values. ``x`` is the
+    true plant state at the current tick ``n`` (time ``t``). The dashboard steps these live;
+    :class:`Simulator` runs one to the end.
+    """
+
+    def __init__(
+        self, plant: Plant, sensors: Sensors, rate_hz: float, x0: list[float], policy: Policy, n_substeps: int | None = None
+    ) -> None:
+        check_rate_hz(rate_hz)
+        self.plant, self.sensors, self.rate_hz, self.policy = plant, sensors, rate_hz, policy
+        self.period = 1.0 / rate_hz
+        self.n_substeps = n_substeps or choose_substeps(plant, x0[0:3], rate_hz)
+        self._h = self.period / self.n_substeps
+        self._valves = plant.params.valves
+        self.has_table = plant.options.table is not None
+        self.x = list(x0)
+        plant.check_state(0.0, self.x)
+        self.n = 0
+        self.pressure_warnings = 0
+
+    @property
+    def t(self) -> float:
+        return self.n * self.period
+
+    def step(self) -> list[float]:
+        """Measure, compute and hold the current, integrate to the next tick; the tick's log row."""
+        plant, x = self.plant, self.x
+        t = self.n * self.period
+        f_env = (-plant.tip_force_n(x[0:3], x[3:6])).tolist() if self.has_table else (0.0, 0.0, 0.0)
+        m = self.sensors.measure(t, x, plant.supply_pressure_pa(t, x), f_env)
+        i_ctrl, ref = self.policy(m)
+        if not all(map(math.isfinite, i_ctrl)):
+            raise SimulationDiverged(
+                f"controller returned a non-finite current {i_ctrl} at t = {t:.4f} s; state: {plant.describe(x)}"
+            )
+        valves = self._valves
+        i_cmd = [dac_quantise_ma(valves[j], i_ctrl[j]) for j in range(N_JOINTS)]
+        self.x = rk4_step(plant, t, x, i_cmd, self._h, self.n_substeps)
+        self.n += 1
+        self.pressure_warnings += plant.check_state(t + self.period, self.x)
+        return [t, *m.q, *m.pa, *m.pb, *i_cmd, m.ps, *m.f_tip, *ref]
+
+
 class Simulator:
     """Runs a plant under a policy at ``rate_hz`` with the sensor models applied."""
 
     def __init__(self, plant: Plant, sensors: Sensors, rate_hz: float = 500.0, n_substeps: int | None = None) -> None:
-        if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
-            raise ValueError(f"rate_hz = {rate_hz} outside the allowed {MIN_RATE_HZ:.0f}..{MAX_RATE_HZ:.0f} Hz")
+        check_rate_hz(rate_hz)
         self.plant, self.sensors, self.rate_hz = plant, sensors, rate_hz
         self.n_substeps = n_substeps
 
     def run(self, x0: list[float], duration_s: float, policy: Policy, ref_names: tuple[str, ...] = ()) -> SimResult:
-        plant = self.plant
-        period = 1.0 / self.rate_hz
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration_s = {duration_s!r}: must be a finite positive number")
         n_ticks = int(round(duration_s * self.rate_hz))
         if n_ticks < 2:
             raise ValueError(f"duration {duration_s} s is shorter than two ticks at {self.rate_hz} Hz")
-        n_sub = self.n_substeps or choose_substeps(plant, x0[0:3], self.rate_hz)
-        h = period / n_sub
-        valves = plant.params.valves
-        table = plant.options.table is not None
-        x = list(x0)
-        plant.check_state(0.0, x)
+        sim = Simulation(self.plant, self.sensors, self.rate_hz, x0, policy, self.n_substeps)
         rows_meas: list[list[float]] = []
         rows_state: list[list[float]] = []
-        warnings = 0
         gc_was_enabled = gc.isenabled()
         gc.disable()  # the loop makes no reference cycles; collections over the growing log cost ~20 %
         try:
-            for n in range(n_ticks):
-                t = n * period
-                f_env = (-plant.tip_force_n(x[0:3], x[3:6])).tolist() if table else (0.0, 0.0, 0.0)
-                m = self.sensors.measure(t, x, plant.supply_pressure_pa(t, x), f_env)
-                i_ctrl, ref = policy(m)
-                if not all(map(math.isfinite, i_ctrl)):
-                    raise SimulationDiverged(
-                        f"controller returned a non-finite current {i_ctrl} at t = {t:.4f} s; state: {plant.describe(x)}"
-                    )
-                i_cmd = [dac_quantise_ma(valves[j], i_ctrl[j]) for j in range(N_JOINTS)]
-                rows_meas.append([t, *m.q, *m.pa, *m.pb, *i_cmd, m.ps, *m.f_tip, *ref])
-                rows_state.append(x)
-                x = rk4_step(plant, t, x, i_cmd, h, n_sub)
-                warnings += plant.check_state(t + period, x)
+            for _ in range(n_ticks):
+                rows_state.append(sim.x)
+                rows_meas.append(sim.step())
         finally:
             if gc_was_enabled:
                 gc.enable()
-        if warnings:
+        if sim.pressure_warnings:
             print(
-                f"warning: a chamber pressure was more than 2 % outside [P_atm, P_s] on {warnings} tick-chambers", file=sys.stderr
+                f"warning: a chamber pressure was more than 2 % outside [P_atm, P_s] on {sim.pressure_warnings} tick-chambers",
+                file=sys.stderr,
             )
         data = np.array(rows_meas)
         if data.shape[1] != len(MEASURED_COLUMNS) + len(ref_names):
             raise ValueError(f"policy returned {data.shape[1] - len(MEASURED_COLUMNS)} reference values for {ref_names}")
         names = MEASURED_COLUMNS + tuple(ref_names)
         columns = {name: np.ascontiguousarray(data[:, c]) for c, name in enumerate(names)}
-        if not table:
+        if not sim.has_table:
             for name in ("fx", "fy", "fz"):
                 del columns[name]
-        return SimResult(columns, np.array(rows_state), n_sub, warnings)
+        return SimResult(columns, np.array(rows_state), sim.n_substeps, sim.pressure_warnings)
