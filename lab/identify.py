@@ -118,6 +118,8 @@ class PathFit:
     orifice_rms_pct: float  #: RMS misfit of (14) with the joint's linear area (valve.json's)
     orifice_per_current_rms_pct: float  #: RMS misfit of (14) with one A_e per current
     area_linearity_pct: float | None  #: max |A_e - line| / max A_e; None with one current
+    orifice_by_current_pct: tuple[float, ...] = ()  #: (14) with its A_e, RMS misfit per current, % of that current's peak
+    surface_by_current_pct: tuple[float, ...] = ()  #: (15)-(16), RMS misfit per current, % of that current's peak
 
 
 @dataclass(frozen=True)
@@ -354,11 +356,16 @@ def identify(runs: Sequence[Run], gamma: float | None = None, params: RobotParam
             poly, _ = path.surface(g)
             currents = sorted({round(abs(r.current_ma), 6) for r in path.runs})
             areas, per_current = [], np.empty_like(path.u)
+            surface_res = path.u - path.surface_model(poly, g)
+            orifice_by, surface_by = [], []
             for c in currents:
                 m = np.isclose(path.i, c, rtol=0, atol=1e-6)
                 ae = _ls_scale(path.phi[m], path.u[m])
                 areas.append(ae)
                 per_current[m] = ae * path.phi[m]
+                peak_c = float(np.max(np.abs(path.u[m])))
+                orifice_by.append(_rms_pct(path.u[m] - per_current[m], peak_c))
+                surface_by.append(_rms_pct(surface_res[m], peak_c))
             ia, aa = np.asarray(currents), np.asarray(areas)
             line = _ls_scale(ia, aa)
             linearity = (
@@ -375,10 +382,12 @@ def identify(runs: Sequence[Run], gamma: float | None = None, params: RobotParam
                 peak_w=path.peak,
                 n_samples=len(path.u),
                 n_runs=len(path.runs),
-                surface_rms_pct=_rms_pct(path.u - path.surface_model(poly, g), path.peak),
+                surface_rms_pct=_rms_pct(surface_res, path.peak),
                 orifice_rms_pct=_rms_pct(path.u - slope * path.i * path.phi, path.peak),
                 orifice_per_current_rms_pct=_rms_pct(path.u - per_current, path.peak),
                 area_linearity_pct=linearity,
+                orifice_by_current_pct=tuple(orifice_by),
+                surface_by_current_pct=tuple(surface_by),
             )
         joints[joint] = JointFit(joint, g, fitted, slope, fits)
     return Identification(joints, samples, tuple(notes), ps0, params.valves[0].i_max_ma)

@@ -83,10 +83,18 @@ def e1(ctx: Context) -> dict:
     names = ("fig02_orifice_fit.png", "fig03_surface_fit.png", "fig02b_orifice_area.png")
     for name, (_, png) in zip(names, figure_pngs(ident), strict=True):
         ctx.figure(name).write_bytes(png)
+    # Fig. 2 compares (14) with one current's fill: the misfit is that run's RMS over its own peak
+    at_6ma = fill.currents_ma.index(min(fill.currents_ma, key=lambda c: abs(c - 6.0)))
     return {
-        "orifice_misfit_pct": fill.orifice_per_current_rms_pct,
+        "orifice_misfit_pct": float(np.median(fill.orifice_by_current_pct)),
+        "orifice_misfit_by_current_pct": dict(
+            zip((f"{c:g}" for c in fill.currents_ma), fill.orifice_by_current_pct, strict=True)
+        ),
+        "orifice_misfit_at_6ma_pct": fill.orifice_by_current_pct[at_6ma],
+        "orifice_misfit_pooled_pct": fill.orifice_per_current_rms_pct,
         "orifice_linear_area_misfit_pct": fill.orifice_rms_pct,
-        "surface_misfit_pct": fill.surface_rms_pct,
+        "surface_misfit_pct": float(np.max(fill.surface_by_current_pct)),
+        "surface_misfit_pooled_pct": fill.surface_rms_pct,
         "area_linearity_pct": fill.area_linearity_pct,
         "exhaust": {
             "orifice_misfit_pct": exhaust.orifice_per_current_rms_pct,
@@ -261,13 +269,13 @@ def claims(results: dict) -> list[tuple[str, str, str, bool]]:
     rows = [
         (
             "E1",
-            "(14) fits the fill data poorly: misfit >= 10 % of peak flow",
-            f"{e1['orifice_misfit_pct']:.1f} %",
+            "(14) fits the fill data poorly: misfit >= 10 % of peak flow (median over currents, each of its own peak)",
+            f"{e1['orifice_misfit_pct']:.1f} % ({e1['orifice_misfit_at_6ma_pct']:.1f} % at 6 mA)",
             e1["orifice_misfit_pct"] >= 10,
         ),
         (
             "E1",
-            "the quadratic surfaces (15)-(16) fit well: <= 3 % of peak flow",
+            "the quadratic surfaces (15)-(16) fit well: <= 3 % of peak flow (worst current)",
             f"{e1['surface_misfit_pct']:.2f} %",
             e1["surface_misfit_pct"] <= 3,
         ),

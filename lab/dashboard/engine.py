@@ -1,0 +1,374 @@
+"""The live simulations of one dashboard session, with no knowledge of viser.
+
+Modes (``Settings.mode``):
+- ``torque_sine``: twin plants, arm held still, fed the same sine on one joint, one under the
+  nonlinear law (17) and one under the proportional law, so the paper's Fig. 4 runs live;
+- ``trajectory``: the five-pose path through computed torque or Slotine-Li (E3);
+- ``hybrid_force``: the circle pressed on the table (E4), force estimated from pressures;
+- ``hold``: the arm held at pose (a) by the same hierarchy.
+
+Gains, frequency, amplitude and force apply live; the plant options (supply, realism
+switches) and the mode rebuild the simulations. ``advance(n)`` steps every simulation n ticks
+and keeps the display buffers; a diverging plant raises ``SimulationDiverged``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import tempfile
+import zipfile
+from collections import deque
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from lab.control.hierarchy import TorqueHierarchy
+from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
+from lab.control.references import FivePoseTrajectory, TableCircle
+from lab.control.torque import NonlinearTorque, ProportionalTorque, measured_torque_nm
+from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
+from lab.logs import write_run
+from lab.model.arm import ArmModel
+from lab.params import N_JOINTS, load_params
+from lab.sim.experiments import PlantSettings, balanced_pressures, make_plant, mid_stroke_q, sidecar
+from lab.sim.plant import TableContact
+from lab.sim.sensors import Sensors
+from lab.sim.simulator import MEASURED_COLUMNS, Simulation
+
+MODES = ("torque_sine", "trajectory", "hybrid_force", "hold")
+OUTER = ("slotine_li", "computed_torque")
+DISPLAY_EVERY = 5  #: one display sample every 5 ticks (100 Hz at 500 Hz)
+DISPLAY_SECONDS = 5.0  #: the plots' window [s]
+RECORD_SECONDS = 20.0  #: how much a recording can hold [s]
+ERROR_WINDOW_S = 2.0  #: running RMS / peak errors over this window [s]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a student sets; ranges are enforced by :data:`RANGES`."""
+
+    mode: str = "torque_sine"
+    outer: str = "slotine_li"
+    joint: int = 1
+    frequency_hz: float = 1.0
+    amplitude_nm: float = 10.0
+    k_tau_per_s: float = 40.0
+    kp_ma_per_nm: float = 1.0
+    omega_rad_s: float = 15.0
+    lambda_per_s: float = 8.0
+    p_supply_pa: float = 790825.0
+    force_n: float = 50.0
+    valve_dynamics: bool = True
+    current_limit: bool = True
+    friction: bool = True
+    speed: float = 1.0
+    seed: int = 0
+
+
+#: (min, max) of every numeric setting: the page's sliders use them and the server re-checks.
+RANGES = {
+    "joint": (1, 3),
+    "frequency_hz": (0.1, 10.0),
+    "amplitude_nm": (0.0, 40.0),
+    "k_tau_per_s": (0.0, 400.0),
+    "kp_ma_per_nm": (0.0, 5.0),
+    "omega_rad_s": (1.0, 40.0),
+    "lambda_per_s": (0.5, 30.0),
+    "p_supply_pa": (3.0e5, 7.90825e5),
+    "force_n": (0.0, 240.0),
+    "speed": (0.1, 2.0),
+    "seed": (0, 2**31 - 1),
+}
+#: Settings that rebuild the plants when they change (the rest apply live).
+REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed")
+
+PRESETS = {
+    "Fig. 4 at 1 Hz": {
+        "mode": "torque_sine",
+        "frequency_hz": 1.0,
+        "amplitude_nm": 10.0,
+        "k_tau_per_s": 40.0,
+        "kp_ma_per_nm": 1.5,
+    },
+    "Fig. 4 at 5 Hz": {
+        "mode": "torque_sine",
+        "frequency_hz": 5.0,
+        "amplitude_nm": 10.0,
+        "k_tau_per_s": 40.0,
+        "kp_ma_per_nm": 1.5,
+    },
+    "Ideal valve, 5 Hz": {"mode": "torque_sine", "frequency_hz": 5.0, "valve_dynamics": False, "current_limit": False},
+    "Five poses, Slotine-Li": {"mode": "trajectory", "outer": "slotine_li"},
+    "Five poses, computed torque": {"mode": "trajectory", "outer": "computed_torque"},
+    "Press 50 N": {"mode": "hybrid_force", "force_n": 50.0},
+    "Press 220 N": {"mode": "hybrid_force", "force_n": 220.0},
+}
+
+
+def checked(s: Settings, **changes) -> Settings:
+    """``s`` with ``changes``, each range-checked; raises ValueError naming the field."""
+    for key, value in changes.items():
+        if key not in Settings.__dataclass_fields__:
+            raise ValueError(f"unknown setting {key!r}")
+        if key in RANGES:
+            lo, hi = RANGES[key]
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and lo <= value <= hi
+            ):
+                raise ValueError(f"{key} = {value!r} outside {lo}..{hi}")
+        elif key == "mode" and value not in MODES:
+            raise ValueError(f"mode = {value!r}: one of {', '.join(MODES)}")
+        elif key == "outer" and value not in OUTER:
+            raise ValueError(f"outer = {value!r}: one of {', '.join(OUTER)}")
+        elif key in ("valve_dynamics", "current_limit", "friction") and not isinstance(value, bool):
+            raise ValueError(f"{key} = {value!r}: true or false")
+    return replace(s, **changes)
+
+
+class Channel:
+    """One simulation with its display and record buffers."""
+
+    def __init__(self, name: str, sim: Simulation, ref_names: tuple[str, ...], meta: dict) -> None:
+        self.name, self.sim, self.meta = name, sim, meta
+        self.names = MEASURED_COLUMNS + ref_names
+        self.index = {n: k for k, n in enumerate(self.names)}
+        rate = sim.rate_hz
+        self.display: deque[list[float]] = deque(maxlen=int(DISPLAY_SECONDS * rate / DISPLAY_EVERY))
+        self.record: deque[list[float]] = deque(maxlen=int(RECORD_SECONDS * rate))
+        self.last: list[float] | None = None
+
+    def step(self) -> None:
+        row = self.sim.step()
+        self.record.append(row)
+        if self.sim.n % DISPLAY_EVERY == 0:
+            self.display.append(row)
+        self.last = row
+
+    def series(self, name: str) -> np.ndarray:
+        k = self.index[name]
+        return np.fromiter((r[k] for r in self.display), float, len(self.display))
+
+    def columns(self) -> dict[str, np.ndarray]:
+        data = np.array(self.record)
+        cols = {n: np.ascontiguousarray(data[:, k]) for n, k in self.index.items()}
+        if not self.sim.has_table:
+            for n in ("fx", "fy", "fz"):
+                del cols[n]
+        cols["t"] = cols["t"] - cols["t"][0]
+        return cols
+
+
+class Engine:
+    """The simulations of one session and the quantities the page shows."""
+
+    def __init__(self, settings: Settings = Settings(), arm: ArmModel | None = None) -> None:
+        self.params = load_params()
+        self.arm = arm or ArmModel()
+        self.settings = settings
+        self.channels: list[Channel] = []
+        self.rebuild()
+
+    # --- construction -----------------------------------------------------------------------
+
+    def plant_settings(self) -> PlantSettings:
+        s = self.settings
+        return PlantSettings(
+            p_supply_pa=s.p_supply_pa,
+            valve_dynamics=s.valve_dynamics,
+            current_limit_ma=10.0 if s.current_limit else 9.9999,
+            friction=s.friction,
+        )
+
+    def rebuild(self) -> None:
+        """New simulations for the current settings, from their start."""
+        s = self.settings
+        ps = self.plant_settings()
+        if s.mode == "torque_sine":
+            self.channels = [self._torque_channel(ps, name) for name in ("nonlinear", "proportional")]
+        else:
+            self.channels = [self._arm_channel(ps)]
+        self.apply_gains()
+
+    def _torque_channel(self, ps: PlantSettings, name: str) -> Channel:
+        s = self.settings
+        plant = make_plant(ps, (1, 2, 3), self.params, self.arm)
+        q = mid_stroke_q(plant.params)
+        p0 = 0.55 * plant.p_supply_pa
+        x0 = plant.initial_state(q, [p0] * 3, [p0] * 3)
+        ctrl = NonlinearTorque(plant.params) if name == "nonlinear" else ProportionalTorque(plant.params)
+        jt = s.joint - 1
+
+        def policy(m):
+            st = self.settings
+            w = 2.0 * math.pi * st.frequency_hz
+            tau, dtau = [0.0] * N_JOINTS, [0.0] * N_JOINTS
+            tau[jt] = st.amplitude_nm * math.sin(w * m.t)
+            dtau[jt] = st.amplitude_nm * w * math.cos(w * m.t)
+            return ctrl.current_ma(m, tau, dtau), tau
+
+        sim = Simulation(plant, Sensors(plant.params.sensors, s.seed), ps.rate_hz, x0, policy)
+        meta = sidecar("torque_sine", ps, plant, {"name": ctrl.name}, f"dashboard: sine on joint {s.joint}, {name} torque law")
+        ch = Channel(name, sim, ("tau_ref1", "tau_ref2", "tau_ref3"), meta)
+        ch.controller = ctrl
+        return ch
+
+    def _arm_channel(self, ps: PlantSettings) -> Channel:
+        s = self.settings
+        arm = self.arm
+        table = None
+        if s.mode == "hybrid_force":
+            circle = TableCircle(force_n=s.force_n, laps=1e6)
+            # a wider Coulomb smoothing than E4's 5 mm/s keeps the live contact at 4 RK4 steps a tick
+            table = TableContact(
+                plane_z_m=circle.plane_z_m, slip_smoothing_m_s=0.02, max_normal_force_n=1.3 * RANGES["force_n"][1] + 20.0
+            )
+            q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])
+        else:
+            traj = FivePoseTrajectory()
+            q0 = np.array(traj.start_rad())
+        plant = make_plant(ps, (), self.params, arm, table=table)
+        x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, arm.gravity(q0)))
+        torque = NonlinearTorque(plant.params)
+        level1 = TorqueHierarchy(torque, arm.effort_nm)
+        if s.mode == "hybrid_force":
+            outer = HybridForce(arm)
+            names = ("x_ref", "y_ref", "z_ref", "fz_ref", "tau_ref1", "tau_ref2", "tau_ref3")
+
+            def policy(m):
+                fn = self.settings.force_n * min(m.t, 1.0)
+                x_d, xd_d, xdd_d = circle.sample(m.t)
+                qd = level1.joint_velocity(m)
+                currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, x_d, xd_d, xdd_d, fn))
+                return currents, [*x_d, -fn, *tau]
+
+            experiment, text = "hybrid_force", "dashboard: circle on the table"
+        else:
+            outer = SlotineLi(arm) if s.outer == "slotine_li" else ComputedTorque(arm)
+            names = ("q_ref1", "q_ref2", "q_ref3", "tau_ref1", "tau_ref2", "tau_ref3")
+            hold = s.mode == "hold"
+            period = traj.duration_s
+
+            def policy(m):
+                q_d, qd_d, qdd_d = traj.sample(0.0 if hold else m.t % period)
+                qd = level1.joint_velocity(m)
+                currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, q_d, qd_d, qdd_d))
+                return currents, [*q_d, *tau]
+
+            experiment, text = ("free" if hold else "trajectory"), f"dashboard: {s.mode} with {outer.name}"
+        sim = Simulation(plant, Sensors(plant.params.sensors, s.seed), ps.rate_hz, x0, policy)
+        meta = sidecar(experiment, ps, plant, {"name": f"{outer.name}+{torque.name}"}, text)
+        ch = Channel(s.mode, sim, names, meta)
+        ch.controller, ch.outer = torque, outer
+        return ch
+
+    # --- live changes -----------------------------------------------------------------------
+
+    def update(self, **changes) -> None:
+        """Change settings (range-checked); rebuilds only when a plant option or the mode changes."""
+        old = self.settings
+        self.settings = checked(old, **changes)
+        if any(getattr(old, k) != getattr(self.settings, k) for k in REBUILD):
+            self.rebuild()
+        else:
+            self.apply_gains()
+
+    def apply_gains(self) -> None:
+        s = self.settings
+        for ch in self.channels:
+            c = ch.controller
+            if isinstance(c, NonlinearTorque):
+                c.k_tau_per_s = (s.k_tau_per_s,) * 3
+            else:
+                c.kp_ma_per_nm = (s.kp_ma_per_nm,) * 3
+            outer = getattr(ch, "outer", None)
+            if isinstance(outer, ComputedTorque):
+                outer.__init__(self.arm, ComputedTorqueGains(s.omega_rad_s))
+            elif isinstance(outer, SlotineLi):
+                outer.__init__(self.arm, SlotineLiGains(s.lambda_per_s))
+            elif isinstance(outer, HybridForce):
+                outer.gains = HybridGains()
+
+    # --- running ----------------------------------------------------------------------------
+
+    @property
+    def rate_hz(self) -> float:
+        return self.channels[0].sim.rate_hz
+
+    @property
+    def t(self) -> float:
+        return self.channels[0].sim.t
+
+    def advance(self, n_ticks: int) -> None:
+        """Step every simulation ``n_ticks`` ticks (raises SimulationDiverged)."""
+        for ch in self.channels:
+            for _ in range(n_ticks):
+                ch.step()
+
+    # --- what the page shows ----------------------------------------------------------------
+
+    def joint_angles(self) -> np.ndarray:
+        return np.array(self.channels[0].sim.x[0:3])
+
+    def torque_errors(self) -> dict[str, tuple[float, float]]:
+        """Running (RMS, peak) torque error of each torque channel over the last 2 s [N m]."""
+        out = {}
+        j = self.settings.joint
+        n = int(ERROR_WINDOW_S * self.rate_hz / DISPLAY_EVERY)
+        for ch in self.channels:
+            if "tau_ref1" not in ch.index or self.settings.mode != "torque_sine":
+                continue
+            tau = self.params.cylinders[j - 1].pulley_radius_m * self.params.cylinders[j - 1].area_m2
+            rows = list(ch.display)[-n:]
+            if not rows:
+                continue
+            e = np.array([tau * (r[ch.index[f"pa{j}"]] - r[ch.index[f"pb{j}"]]) - r[ch.index[f"tau_ref{j}"]] for r in rows])
+            out[ch.name] = (float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e))))
+        return out
+
+    def tracking_errors_deg(self) -> list[float]:
+        """Running RMS joint tracking error over the last 2 s [deg] (trajectory and hold)."""
+        ch = self.channels[0]
+        if "q_ref1" not in ch.index:
+            return []
+        n = int(ERROR_WINDOW_S * self.rate_hz / DISPLAY_EVERY)
+        rows = list(ch.display)[-n:]
+        return [
+            float(np.degrees(np.sqrt(np.mean([(r[ch.index[f"q{j}"]] - r[ch.index[f"q_ref{j}"]]) ** 2 for r in rows]))))
+            for j in (1, 2, 3)
+        ]
+
+    def forces_n(self) -> dict[str, np.ndarray]:
+        """Tip forces on the table now [N]: commanded, sensor and the pressure-based estimate."""
+        ch = self.channels[0]
+        if ch.last is None or "fz_ref" not in ch.index:
+            return {}
+        r, ix = ch.last, ch.index
+        q = [r[ix[f"q{j}"]] for j in (1, 2, 3)]
+        m_tau = [
+            c.pulley_radius_m * c.area_m2 * (r[ix[f"pa{j + 1}"]] - r[ix[f"pb{j + 1}"]])
+            for j, c in enumerate(self.params.cylinders)
+        ]
+        est = estimate_tip_force_n(self.arm, q, ch.sim.x[3:6], m_tau)
+        return {
+            "command": np.array([0.0, 0.0, r[ix["fz_ref"]]]),
+            "sensor": np.array([r[ix["fx"]], r[ix["fy"]], r[ix["fz"]]]),
+            "estimate": est,
+        }
+
+    def recording_zip(self) -> bytes:
+        """The recorded seconds of every channel as LOG_FORMAT.md runs (CSV + JSON) in one zip."""
+        buf = io.BytesIO()
+        with tempfile.TemporaryDirectory() as d, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+            for ch in self.channels:
+                if len(ch.record) < 2:
+                    continue
+                path = Path(d) / f"{ch.name}.csv"
+                write_run(path, ch.columns(), ch.meta)
+                z.write(path, path.name)
+                z.write(path.with_suffix(".json"), path.with_suffix(".json").name)
+        return buf.getvalue()
+
+
+__all__ = ["Engine", "Settings", "MODES", "PRESETS", "RANGES", "checked", "measured_torque_nm"]
