@@ -1,0 +1,443 @@
+"""The viser page: one :class:`SessionView` per browser tab over its own :class:`Engine`.
+
+One thread steps every session at wall-clock rate (times its speed) and pushes the display
+at about 30 Hz; the GUI callbacks (viser's thread) only change settings under the session's
+lock. A diverging plant resets that session with a notification; the others carry on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+import traceback
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+import yourdfpy
+from viser.extras import ViserUrdf
+
+from lab.dashboard.engine import MODES, OUTER, PRESETS, RANGES, Engine, Settings
+from lab.errors import SimulationDiverged
+from lab.model.arm import DEFAULT_URDF
+
+DISPLAY_HZ = 30.0
+STEP_PERIOD_S = 0.005
+MAX_CATCH_UP_S = 0.1  #: a session that falls behind more than this skips ahead instead of racing
+FORCE_ARROW_M_PER_N = 0.002
+MODE_LABELS = {
+    "torque_sine": "Torque sine (arm held)",
+    "trajectory": "Five-pose trajectory",
+    "hybrid_force": "Hybrid force circle",
+    "hold": "Free hold",
+}
+LABEL_MODES = {v: k for k, v in MODE_LABELS.items()}
+
+
+def _series(label: str, colour: str, width: float = 1.5, dash: list | None = None) -> uplot.Series:
+    s = uplot.Series(label=label, stroke=colour, width=width)
+    if dash:
+        s["dash"] = dash
+    return s
+
+
+class SessionView:
+    """The page of one browser tab and its simulations."""
+
+    def __init__(self, client: viser.ClientHandle, urdf: yourdfpy.URDF) -> None:
+        self.client = client
+        self.lock = threading.Lock()
+        self.engine = Engine()
+        self.paused = False
+        self._credit = 0.0
+        self.diverged = 0
+        self._build_scene(urdf)
+        self._build_gui()
+        self._on_mode_change()
+
+    # --- scene ----------------------------------------------------------------------------
+
+    def _build_scene(self, urdf: yourdfpy.URDF) -> None:
+        sc = self.client.scene
+        self.urdf = ViserUrdf(self.client, urdf, root_node_name="/arm")
+        sc.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, position=(0.0, 0.0, -0.001))
+        self.table = sc.add_box("/table", color=(196, 170, 130), dimensions=(0.5, 0.5, 0.02), position=(0.42, 0.0, -0.0105))
+        self.trace = sc.add_spline_catmull_rom("/trace", points=np.zeros((2, 3)), color=(230, 80, 20), thickness=0.004)
+        self.ref_marker = sc.add_icosphere("/reference", radius=0.012, color=(20, 160, 60))
+        self.forces = sc.add_line_segments("/forces", points=np.zeros((3, 2, 3)), colors=np.zeros((3, 2, 3)), thickness=0.006)
+        self.bars = []
+        for j in range(3):
+            for k, colour in enumerate(((40, 90, 220), (220, 60, 50))):
+                y = -0.25 + 0.1 * j + 0.035 * k
+                self.bars.append(
+                    sc.add_box(
+                        f"/pressure/j{j + 1}{'ab'[k]}", color=colour, dimensions=(0.03, 0.03, 0.01), position=(-0.35, y, 0.005)
+                    )
+                )
+        self.client.camera.position = (1.25, -1.05, 0.85)
+        self.client.camera.look_at = (0.25, 0.0, 0.3)
+
+    # --- controls ---------------------------------------------------------------------------
+
+    def _slider(self, label: str, field: str, step: float, scale: float = 1.0, hint: str | None = None):
+        lo, hi = RANGES[field]
+        handle = self.client.gui.add_slider(
+            label,
+            min=lo / scale,
+            max=hi / scale,
+            step=step,
+            initial_value=getattr(self.engine.settings, field) / scale,
+            hint=hint,
+        )
+        handle.on_update(lambda _: self.set(**{field: float(handle.value) * scale}))
+        self.controls[field] = (handle, scale)
+        return handle
+
+    def _build_gui(self) -> None:
+        gui = self.client.gui
+        self.controls: dict[str, tuple] = {}
+        s = self.engine.settings
+        gui.add_markdown(
+            "**pneumatic-lab** · Bobrow & McDonell's pneumatic 3R arm · bars by the base: chamber pressures (A blue, B red)"
+        )
+        self._build_plots()
+        with gui.add_folder("Experiment"):
+            self.mode = gui.add_dropdown("Experiment", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS[s.mode])
+            self.mode.on_update(lambda _: self.set(mode=LABEL_MODES[self.mode.value]))
+            self.outer = gui.add_dropdown("Outer loop", OUTER, initial_value=s.outer)
+            self.outer.on_update(lambda _: self.set(outer=self.outer.value))
+            self.joint = gui.add_dropdown("Sine joint", ("1", "2", "3"), initial_value=str(s.joint))
+            self.joint.on_update(lambda _: self.set(joint=int(self.joint.value)))
+            self.preset = gui.add_dropdown("Preset", ("(choose)", *PRESETS), initial_value="(choose)")
+            self.preset.on_update(lambda _: self.apply_preset(self.preset.value))
+        with gui.add_folder("Gains"):
+            self._slider("Torque gain K [1/s]", "k_tau_per_s", 1.0, hint="nonlinear law (17)")
+            self._slider("Proportional K_P [mA/N·m]", "kp_ma_per_nm", 0.05, hint="i = K_P (tau_d - tau)")
+            self._slider("Computed torque ω [rad/s]", "omega_rad_s", 0.5, hint="K_p = ω², K_v = 2ω")
+            self._slider("Slotine-Li Λ [1/s]", "lambda_per_s", 0.5)
+        with gui.add_folder("Reference"):
+            self._slider("Sine frequency [Hz]", "frequency_hz", 0.1)
+            self._slider("Sine amplitude [N·m]", "amplitude_nm", 0.5)
+            self._slider("Normal force [N]", "force_n", 5.0)
+        with gui.add_folder("Plant"):
+            self._slider("Supply [kPa abs]", "p_supply_pa", 5.0, scale=1e3)
+            for field, label in (
+                ("valve_dynamics", "Valve dynamics (40 Hz)"),
+                ("current_limit", "±10 mA limit"),
+                ("friction", "Seal friction"),
+            ):
+                box = gui.add_checkbox(label, getattr(s, field))
+                box.on_update(lambda _, f=field, b=box: self.set(**{f: bool(b.value)}))
+                self.controls[field] = (box, None)
+        with gui.add_folder("Run"):
+            self.pause = gui.add_button("Pause")
+            self.pause.on_click(lambda _: self.toggle_pause())
+            gui.add_button("Reset").on_click(lambda _: self.reset())
+            self._slider("Speed [× real time]", "speed", 0.1)
+            self.record_s = gui.add_slider("Record last [s]", min=1.0, max=20.0, step=1.0, initial_value=10.0)
+            gui.add_button("Record (download run zip)").on_click(lambda ev: self.record(ev.client))
+
+    def _build_plots(self) -> None:
+        gui = self.client.gui
+        self.numbers = gui.add_markdown("")
+        x = np.zeros(2)
+        self.plot_torque = gui.add_uplot(
+            (x, x, x, x, x, x),
+            (
+                _series("t [s]", "black"),
+                _series("desired", "black", 1.5, [6, 4]),
+                _series("nonlinear", "#1f77b4"),
+                _series("proportional", "#d62728"),
+                _series("error nonlinear", "#6baed6", 1.0),
+                _series("error proportional", "#fc9272", 1.0),
+            ),
+            title="Torque [N·m]: nonlinear (17) vs proportional, same reference",
+            aspect=1.6,
+            scales={"x": uplot.Scale(time=False)},
+        )
+        self.plot_pressure = gui.add_uplot(
+            (x,) * 7,
+            (
+                _series("t [s]", "black"),
+                *(
+                    _series(f"P{c}{j} [kPa]", col)
+                    for j, (ca, cb) in zip((1, 2, 3), (("#08519c", "#a50f15"), ("#3182bd", "#de2d26"), ("#6baed6", "#fb6a4a")))
+                    for c, col in (("a", ca), ("b", cb))
+                ),
+            ),
+            title="Chamber pressures [kPa abs]",
+            aspect=1.6,
+            scales={"x": uplot.Scale(time=False)},
+        )
+        self.plot_track = gui.add_uplot(
+            (x,) * 4,
+            (
+                _series("t [s]", "black"),
+                _series("joint 1", "#1f77b4"),
+                _series("joint 2", "#ff7f0e"),
+                _series("joint 3", "#2ca02c"),
+            ),
+            title="Joint tracking error [deg]",
+            aspect=1.6,
+            scales={"x": uplot.Scale(time=False)},
+        )
+        self.plot_force = gui.add_uplot(
+            (x,) * 4,
+            (
+                _series("t [s]", "black"),
+                _series("command", "black", 1.5, [6, 4]),
+                _series("sensor", "#1f77b4"),
+                _series("estimate", "#ff7f0e"),
+            ),
+            title="Normal force on the table [N]",
+            aspect=1.6,
+            scales={"x": uplot.Scale(time=False)},
+        )
+
+    # --- actions ----------------------------------------------------------------------------
+
+    def set(self, **changes) -> None:
+        """Apply settings from the page, range-checked on the server."""
+        try:
+            with self.lock:
+                mode_before = self.engine.settings.mode
+                self.engine.update(**changes)
+                mode_changed = self.engine.settings.mode != mode_before
+        except ValueError as e:
+            self.client.add_notification("Value refused", str(e), color="red", auto_close_seconds=5.0)
+            self._sync_controls()
+            return
+        if mode_changed or "mode" in changes:
+            self._on_mode_change()
+
+    def apply_preset(self, name: str) -> None:
+        if name in PRESETS:
+            self.set(**PRESETS[name])
+            self._sync_controls()
+
+    def _sync_controls(self) -> None:
+        s = self.engine.settings
+        for field, (handle, scale) in self.controls.items():
+            v = getattr(s, field)
+            handle.value = v if scale is None else v / scale
+        self.mode.value = MODE_LABELS[s.mode]
+        self.outer.value, self.joint.value = s.outer, str(s.joint)
+
+    def toggle_pause(self) -> None:
+        self.paused = not self.paused
+        self.pause.label = "Resume" if self.paused else "Pause"
+
+    def reset(self) -> None:
+        with self.lock:
+            self.engine.rebuild()
+            self._credit = 0.0
+
+    def record(self, client: viser.ClientHandle | None) -> None:
+        with self.lock:
+            keep = int(self.record_s.value * self.engine.rate_hz)
+            for ch in self.engine.channels:
+                while len(ch.record) > keep:
+                    ch.record.popleft()
+            data = self.engine.recording_zip()
+        (client or self.client).send_file_download(f"pneumatic-lab-{self.engine.settings.mode}.zip", data)
+
+    def _on_mode_change(self) -> None:
+        mode = self.engine.settings.mode
+        self.plot_torque.visible = mode == "torque_sine"
+        self.plot_track.visible = mode in ("trajectory", "hold")
+        self.plot_force.visible = mode == "hybrid_force"
+        self.table.visible = mode == "hybrid_force"
+        self.joint.visible = mode == "torque_sine"
+        self.outer.visible = mode in ("trajectory", "hold")
+        for f in ("frequency_hz", "amplitude_nm", "kp_ma_per_nm"):
+            self.controls[f][0].visible = mode == "torque_sine"
+        self.controls["force_n"][0].visible = mode == "hybrid_force"
+        self.controls["omega_rad_s"][0].visible = mode in ("trajectory", "hold")
+        self.controls["lambda_per_s"][0].visible = mode in ("trajectory", "hold")
+
+    # --- the loop's side ----------------------------------------------------------------------
+
+    def tick(self, dt_wall: float) -> None:
+        """Advance the simulations by the wall time elapsed (times the speed)."""
+        if self.paused:
+            return
+        with self.lock:
+            e = self.engine
+            self._credit = min(self._credit + dt_wall * e.settings.speed * e.rate_hz, MAX_CATCH_UP_S * e.rate_hz)
+            n = int(self._credit)
+            if n <= 0:
+                return
+            self._credit -= n
+            try:
+                e.advance(n)
+            except SimulationDiverged as err:
+                self.diverged += 1
+                e.rebuild()
+                self._credit = 0.0
+                self.client.add_notification(
+                    "The simulation diverged and was reset", f"{err}. Try a smaller gain.", color="red", auto_close_seconds=10.0
+                )
+
+    def render(self) -> None:
+        """Push the display: arm pose, plots, numbers, arrows and bars."""
+        with self.lock:
+            e = self.engine
+            ch = e.channels[0]
+            if len(ch.display) < 2:
+                return
+            t = ch.series("t")
+            q = e.joint_angles()
+            mode = e.settings.mode
+            pa = [ch.series(f"pa{j}") / 1e3 for j in (1, 2, 3)]
+            pb = [ch.series(f"pb{j}") / 1e3 for j in (1, 2, 3)]
+            torque = e.torque_errors() if mode == "torque_sine" else {}
+            track = e.tracking_errors_deg() if mode in ("trajectory", "hold") else []
+            forces = e.forces_n()
+            if mode == "torque_sine":
+                j = e.settings.joint
+                cyl = e.params.cylinders[j - 1]
+                ra = cyl.pulley_radius_m * cyl.area_m2
+                ref = ch.series(f"tau_ref{j}")
+                tn = ra * (ch.series(f"pa{j}") - ch.series(f"pb{j}"))
+                p = e.channels[1]
+                n = min(len(p.display), len(t))
+                tp = ra * (p.series(f"pa{j}") - p.series(f"pb{j}"))[-n:]
+                torque_data = (t[-n:], ref[-n:], tn[-n:], tp, (tn - ref)[-n:], tp - ref[-n:])
+            elif mode in ("trajectory", "hold"):
+                track_data = (t, *(np.degrees(ch.series(f"q{j}") - ch.series(f"q_ref{j}")) for j in (1, 2, 3)))
+            else:
+                fz = -ch.series("fz")
+                force_data = (t, -ch.series("fz_ref"), fz)
+                tip_ref = np.array([ch.last[ch.index[k]] for k in ("x_ref", "y_ref", "z_ref")])
+            tip_now = e.arm.tip_position(q)
+        self.urdf.update_cfg(q)
+        self.plot_pressure.data = (t, pa[0], pb[0], pa[1], pb[1], pa[2], pb[2])
+        if mode == "torque_sine":
+            self.plot_torque.data = torque_data
+            rows = [
+                f"| {name} | {rms:.2f} | {peak:.2f} | {100 * peak / max(e.settings.amplitude_nm, 1e-9):.0f} % |"
+                for name, (rms, peak) in torque.items()
+            ]
+            self.numbers.content = (
+                "| torque law | RMS error [N·m] | peak [N·m] | peak / amplitude |\n|---|---|---|---|\n" + "\n".join(rows)
+            )
+        elif mode in ("trajectory", "hold"):
+            self.plot_track.data = track_data
+            self.numbers.content = "**RMS tracking error, last 2 s:** " + ", ".join(
+                f"J{j + 1} {v:.2f}°" for j, v in enumerate(track)
+            )
+        else:
+            self._est_hist = getattr(self, "_est_hist", [])
+            self._est_hist = (self._est_hist + [-forces["estimate"][2]])[-len(t) :]
+            est = np.full(len(t), np.nan)
+            est[-len(self._est_hist) :] = self._est_hist
+            self.plot_force.data = (*force_data, est)
+            self.numbers.content = (
+                f"**Normal force:** command {-forces['command'][2]:.0f} N · sensor {-forces['sensor'][2]:.1f} N · "
+                f"estimate from pressures {-forces['estimate'][2]:.1f} N"
+            )
+            self.ref_marker.position = tuple(tip_ref)
+        if mode in ("trajectory", "hold"):
+            self.ref_marker.position = tuple(e.arm.tip_position([ch.last[ch.index[f"q_ref{j}"]] for j in (1, 2, 3)]))
+        self.ref_marker.visible = mode != "torque_sine"
+        self._trace = (getattr(self, "_trace", []) + [tip_now])[-90:]
+        if len(self._trace) >= 2:
+            self.trace.points = np.array(self._trace)
+        if forces:
+            segs = np.array([[tip_now, tip_now + FORCE_ARROW_M_PER_N * forces[k]] for k in ("command", "sensor", "estimate")])
+            self.forces.points = segs
+            self.forces.colors = np.array([[[0, 0, 0]] * 2, [[30, 100, 220]] * 2, [[240, 130, 20]] * 2], dtype=np.uint8)
+        self.forces.visible = bool(forces)
+        for k, bar in enumerate(self.bars):
+            p_kpa = (pa if k % 2 == 0 else pb)[k // 2][-1]
+            h = max(0.002, 0.3 * (p_kpa - 101.325) / (790.825 - 101.325))  # 0.3 m at the nominal supply
+            bar.scale = (1.0, 1.0, h / 0.01)
+            bar.position = (-0.35, -0.25 + 0.1 * (k // 2) + 0.035 * (k % 2), h / 2)
+
+
+class LabServer:
+    """The viser server, its sessions and the loop that steps them."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = 12) -> None:
+        self.max_sessions = max_sessions
+        self.server = viser.ViserServer(host=host, port=port, label="pneumatic-lab", verbose=False)
+        self.server.gui.configure_theme(control_width="large", dark_mode=False)
+        self.urdf = yourdfpy.URDF.load(DEFAULT_URDF)
+        self.sessions: dict[int, SessionView] = {}
+        self._lock = threading.Lock()
+        self._running = True
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self.thread = threading.Thread(target=self._loop, name="lab-sim", daemon=True)
+        self.thread.start()
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            full = len(self.sessions) >= self.max_sessions
+        if full:
+            client.gui.add_markdown(
+                f"**The lab is full** ({self.max_sessions} sessions are running). Please try again in a few minutes."
+            )
+            client.add_notification("The lab is full", "Every seat is taken; please try again shortly.", color="yellow")
+            return
+        view = SessionView(client, self.urdf)
+        with self._lock:
+            self.sessions[client.client_id] = view
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self.sessions.pop(client.client_id, None)
+
+    def _loop(self) -> None:
+        last = time.perf_counter()
+        next_render = last
+        while self._running:
+            now = time.perf_counter()
+            dt, last = now - last, now
+            with self._lock:
+                views = list(self.sessions.values())
+            for view in views:
+                try:
+                    view.tick(dt)
+                except Exception:  # one session's failure never takes the server down
+                    traceback.print_exc()
+            if now >= next_render:
+                next_render = now + 1.0 / DISPLAY_HZ
+                for view in views:
+                    try:
+                        view.render()
+                    except Exception:
+                        traceback.print_exc()
+            time.sleep(max(0.0, STEP_PERIOD_S - (time.perf_counter() - now)))
+
+    def stop(self) -> None:
+        self._running = False
+        self.thread.join(timeout=2.0)
+        self.server.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python server.py", description="pneumatic-lab's dashboard: one simulated arm per browser tab."
+    )
+    ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 for a classroom)")
+    ap.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    ap.add_argument("--max-sessions", type=int, default=12, help="how many browser tabs may run at once (default 12)")
+    args = ap.parse_args(argv)
+    if not 1 <= args.port <= 65535:
+        ap.error(f"--port {args.port}: must be 1..65535")
+    if args.max_sessions < 1:
+        ap.error(f"--max-sessions {args.max_sessions}: must be at least 1")
+    lab = LabServer(args.host, args.port, args.max_sessions)
+    shown = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
+    print(f"pneumatic-lab dashboard at http://{shown}:{args.port} (bound to {args.host}); Ctrl-C stops it", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        lab.stop()
+    return 0
+
+
+__all__ = ["LabServer", "SessionView", "main", "MODES", "Settings"]
