@@ -100,11 +100,6 @@ def test_nan_outer_torque_raises():
         h.currents(meas(0.1), [0.0] * 3, [0.0, float("nan"), 0.0])
 
 
-@pytest.mark.xfail(
-    reason="BUG: lab/control/hierarchy.py TorqueHierarchy.currents clips tau_d to the efforts before the "
-    "isfinite check, so an infinite outer torque is silently replaced by the effort limit",
-    strict=True,
-)
 @pytest.mark.parametrize("bad", [float("inf"), float("-inf")])
 def test_infinite_outer_torque_raises(bad):
     h = TorqueHierarchy(Recorder(), EFFORT)

@@ -30,9 +30,10 @@ class TorqueHierarchy:
 
     def currents(self, m: Measurement, qd: list[float], tau_d) -> tuple[list[float], list[float]]:
         """(currents [mA], the clipped tau_d [N m]) for this tick."""
-        tau = np.clip(np.asarray(tau_d, dtype=float), -self.effort, self.effort)
-        if not np.all(np.isfinite(tau)):
-            raise SimulationDiverged(f"outer loop returned a non-finite torque {tau.tolist()} at t = {m.t:.4f} s")
+        raw = np.asarray(tau_d, dtype=float)
+        if not np.all(np.isfinite(raw)):
+            raise SimulationDiverged(f"outer loop returned a non-finite torque {raw.tolist()} at t = {m.t:.4f} s")
+        tau = np.clip(raw, -self.effort, self.effort)
         if self._tau_prev is None or m.t <= self._t_prev:
             dtau = np.zeros(3)
         else:

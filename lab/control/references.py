@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 #: E3's poses (a)-(e) [deg] (Figs. 5-8 of the paper, MODEL.md §6), then back to (a).
 FIVE_POSES_DEG = ((0.0, 20.0, -90.0), (60.0, 50.0, -120.0), (-45.0, 10.0, -40.0), (30.0, 80.0, -60.0), (-30.0, 40.0, -110.0))
 
@@ -20,6 +22,14 @@ def quintic(u: float) -> tuple[float, float, float]:
         return 1.0, 0.0, 0.0
     u2 = u * u
     return u2 * u * (10.0 + u * (-15.0 + 6.0 * u)), 30.0 * u2 * (1.0 - u) ** 2, 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+
+
+def clip_to_limits(q_d, qd_d, qdd_d, lower, upper) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A joint reference held inside [lower, upper]: where a joint is clipped, it stands still
+    there (zero velocity and acceleration), so no outer loop pushes on past the limit."""
+    q = np.asarray(q_d, dtype=float)
+    inside = (q >= lower) & (q <= upper)
+    return np.clip(q, lower, upper), np.where(inside, qd_d, 0.0), np.where(inside, qdd_d, 0.0)
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ import numpy as np
 
 from lab.control.hierarchy import TorqueHierarchy
 from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
-from lab.control.references import FivePoseTrajectory, TableCircle
+from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
 from lab.control.torque import NonlinearTorque, ProportionalTorque, measured_torque_nm
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
 from lab.logs import write_run
@@ -251,7 +251,7 @@ class Engine:
             period = traj.duration_s
 
             def policy(m):
-                q_d, qd_d, qdd_d = traj.sample(0.0 if hold else m.t % period)
+                q_d, qd_d, qdd_d = clip_to_limits(*traj.sample(0.0 if hold else m.t % period), arm.q_lower_rad, arm.q_upper_rad)
                 qd = level1.joint_velocity(m)
                 currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, q_d, qd_d, qdd_d))
                 return currents, [*q_d, *tau]

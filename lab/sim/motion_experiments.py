@@ -6,11 +6,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from lab.control.hierarchy import TorqueHierarchy
 from lab.control.hybrid import HybridForce, HybridGains
-from lab.control.references import FivePoseTrajectory, TableCircle
+from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
 from lab.sim.experiments import (
     PlantSettings,
@@ -90,8 +88,7 @@ def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> t
     lo, hi = arm.q_lower_rad, arm.q_upper_rad
 
     def policy(m):
-        q_d, qd_d, qdd_d = traj.sample(m.t)
-        q_d = np.clip(q_d, lo, hi)  # references never leave the joint limits
+        q_d, qd_d, qdd_d = clip_to_limits(*traj.sample(m.t), lo, hi)  # references never leave the joint limits
         qd = level1.joint_velocity(m)
         currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, q_d, qd_d, qdd_d))
         return currents, [*q_d.tolist(), *tau]
