@@ -10,7 +10,9 @@ from pathlib import Path
 
 from lab import identify, reproduce
 from lab.errors import LabError
+from lab.params import load_params
 from lab.sim.catalog import EXPERIMENTS, settings_fields
+from lab.sim.effects import EFFECTS, parse_effect
 from lab.sim.experiments import PLANTS, TORQUE_CONTROLLERS, PlantSettings
 from lab.sim.motion_experiments import OUTER_LOOPS
 
@@ -97,6 +99,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     for option, field, kind, metavar, text in FIELD_OPTIONS:
         sim.add_argument(option, dest=field, type=kind, metavar=metavar, help=text)
+    sim.add_argument(
+        "--effect",
+        action="append",
+        default=[],
+        metavar="NAME[:KEY=VALUE,...]",
+        help=f"an unmodelled effect in the plant (repeatable): {', '.join(EFFECTS)}; e.g. friction:joints=2,coulomb_nm=1.5, "
+        "leakage:joints=1,cross_coeff=1e-11, delay:delay_s=0.004; lists as 1+3",
+    )
     sim.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensor noise (default 0)")
     sim.add_argument(
         "--set",
@@ -146,6 +156,10 @@ def cmd_simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
             parser.error(f"{option}: {e}")
     try:
         plant, settings = apply_sets(args.set, PLANTS[args.plant], settings)
+        specs = tuple(args.effect)
+        for spec in specs:
+            parse_effect(spec, load_params())  # a bad spec is a usage error, before anything runs
+        plant = replace(plant, effects=plant.effects + specs)
     except ValueError as e:
         parser.error(str(e))
     try:

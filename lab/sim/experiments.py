@@ -14,7 +14,7 @@ from lab.control.torque import NonlinearTorque, ProportionalTorque
 from lab.logs import FORMAT
 from lab.model.arm import ArmModel
 from lab.params import N_JOINTS, RobotParams, load_params
-from lab.sim.effects import Friction, ValveDynamics
+from lab.sim.effects import Friction, ValveDynamics, parse_effect
 from lab.sim.plant import Plant, PlantOptions, TableContact
 from lab.sim.sensors import Sensors
 from lab.sim.simulator import SimResult, Simulator
@@ -64,6 +64,7 @@ class PlantSettings:
     sensor_noise: bool = True  #: pressure and force noise (encoders always quantise)
     substeps: int = 0  #: RK4 steps per tick; 0 chooses them from the dynamics' rates
     valve_file: str = ""  #: a valve.json (identify-valve) replacing the datasheet's surfaces, plant and controllers
+    effects: tuple[str, ...] = ()  #: unmodelled effects in the plant, e.g. "friction:joints=2,coulomb_nm=1.5"
 
     def __post_init__(self) -> None:
         _require(200.0 <= self.rate_hz <= 2000.0, "rate_hz", self.rate_hz, "must be in 200..2000 Hz")
@@ -165,7 +166,7 @@ def make_plant(
     params = (params or load_params()).with_supply(ps.p_supply_pa)
     if ps.valve_file:
         params = read_valve_file(ps.valve_file, params)
-    effects = list(extra_effects)
+    effects = list(extra_effects) + [parse_effect(spec, params) for spec in ps.effects]
     if ps.valve_dynamics:
         effects.append(ValveDynamics(params.spool.natural_hz, params.spool.damping, params.valves[0].i_max_ma))
     if ps.friction:

@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects import Effect, Signals
+from lab.sim.effects.base import Effect, Signals
 
 #: 1 dm^3/(s bar) in SI [m^3/(s Pa)].
 DM3_PER_S_BAR = 1e-3 / 1e5
@@ -68,6 +68,7 @@ class Iso6358Valve(Effect):
     regularise: float = 1e-3  #: linearise the law for 1 - Pd/Pu below this [-]
 
     name = "iso6358_valve"
+    order = -10  # before every other flow effect: it replaces the valve law
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.critical_ratio < 1.0:

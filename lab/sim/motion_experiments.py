@@ -75,10 +75,10 @@ class HybridSettings:
 def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E3 through the hierarchy: outer law (28) or (33), torque loop (17)."""
     plant = make_plant(ps, ())
-    arm, params = plant.arm, plant.params
+    arm, params = plant.nominal_arm, plant.params  # the controllers know the nominal arm
     traj = FivePoseTrajectory()
     q0 = traj.start_rad()
-    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, arm.gravity(q0)))
+    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, plant.arm.gravity(q0)))
     if s.outer == "computed_torque":
         outer = ComputedTorque(arm, ComputedTorqueGains(s.omega_rad_s))
     else:
@@ -110,9 +110,9 @@ def run_hybrid_force(s: HybridSettings, ps: PlantSettings, seed: int = 0) -> tup
     circle = TableCircle(force_n=s.force_n, laps=s.laps)
     table = TableContact(plane_z_m=circle.plane_z_m, friction_coeff=s.table_friction, max_normal_force_n=1.3 * s.force_n + 20.0)
     plant = make_plant(ps, (), table=table)
-    arm, params = plant.arm, plant.params
+    arm, params = plant.nominal_arm, plant.params
     q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])  # elbow up
-    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, arm.gravity(q0)))
+    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, plant.arm.gravity(q0)))
     outer = HybridForce(arm, HybridGains(s.kp_per_s2, s.kv_per_s))
     torque_loop = make_torque_loop(params, s)
     level1 = TorqueHierarchy(torque_loop, arm.effort_nm)

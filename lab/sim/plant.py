@@ -20,7 +20,7 @@ from lab.model.arm import ArmModel
 from lab.model.chamber import pressure_rates_pa_s, volume_rate_a_m3_s, volumes_m3
 from lab.model.valve import chamber_flows_w, plant_band_pa
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects import Effect, Signals, overrides
+from lab.sim.effects.base import Effect, Signals, overrides
 
 N_BASE_STATES = 4 * N_JOINTS
 HOOKS = ("supply", "current", "flows", "torques")
@@ -80,7 +80,12 @@ class Plant:
             raise ValueError(f"locked_joints must be in 1..3, got {o.locked_joints!r}")
         self.p_supply_pa = o.p_supply_pa if o.p_supply_pa is not None else self.params.air.p_supply_pa
         self.free = [j for j in range(N_JOINTS) if j + 1 not in o.locked_joints]
-        self.effects = o.effects
+        self.effects = tuple(e.bind(self.params) for e in sorted(o.effects, key=lambda e: e.order))
+        #: the arm the controllers know; ``arm`` is the truth, heavier by any payload
+        self.nominal_arm = self.arm
+        extra = sum(e.tip_mass_kg for e in self.effects)
+        if extra:
+            self.arm = ArmModel(self.arm.urdf_path, self.arm.gravity_m_s2, tip_mass_extra_kg=extra)
         self.offsets = []
         n = N_BASE_STATES
         for e in self.effects:
@@ -111,8 +116,9 @@ class Plant:
         """A full state vector: the given base states, then each effect's initial states."""
         qd = [0.0 if j not in self.free else float(v) for j, v in enumerate(qd_rad_s)]
         x = [float(v) for v in q_rad] + qd + [float(v) for v in pa_pa] + [float(v) for v in pb_pa]
+        base = list(x)
         for e in self.effects:
-            x += e.initial_states(self.params)
+            x += e.initial_states(self.params, base)
         return x
 
     def min_inertia_kgm2(self, q_rad) -> float:

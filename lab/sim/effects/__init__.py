@@ -1,0 +1,106 @@
+"""Unmodelled effects plugged into the plant through one small interface (see ``base``).
+
+Every effect name of DIAGNOSIS.md is here, with physical parameters, per joint, composable:
+``make_effect(name, params, **fields)`` builds one, ``parse_effect("friction:joints=2,coulomb_nm=1.5")``
+reads the command line's form (lists as ``1+3``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+from lab.params import RobotParams
+from lab.sim.effects.base import Effect, Signals, check_joints, overrides, per_joint
+from lab.sim.effects.friction import Friction
+from lab.sim.effects.leakage import LEAK_LAWS, Leakage, leak_mass_flow_kg_s
+from lab.sim.effects.payload import Payload
+from lab.sim.effects.supply import SupplyPressureDrop
+from lab.sim.effects.thermal import HeatTransfer
+from lab.sim.effects.valve import Delay, FlowSaturation, ValveDynamics
+
+#: DIAGNOSIS.md's effect names -> the classes that model them.
+EFFECTS: dict[str, type] = {
+    "friction": Friction,
+    "valve_dynamics": ValveDynamics,
+    "flow_saturation": FlowSaturation,
+    "supply_pressure_drop": SupplyPressureDrop,
+    "heat_transfer": HeatTransfer,
+    "leakage": Leakage,
+    "delay": Delay,
+    "payload": Payload,
+}
+
+
+def effect_fields(name: str) -> list[str]:
+    return [f.name for f in fields(EFFECTS[name]) if not f.name.startswith("_")]
+
+
+def make_effect(name: str, params: RobotParams, **values) -> Effect:
+    """An effect by its DIAGNOSIS.md name; friction without joint-level values takes MODEL.md
+    §7.1's piston law, valve dynamics the datasheet's spool."""
+    if name not in EFFECTS:
+        raise ValueError(f"unknown effect {name!r}; known: {', '.join(EFFECTS)}")
+    known = effect_fields(name)
+    bad = [k for k in values if k not in known]
+    if bad:
+        raise ValueError(f"effect {name}: unknown parameter {bad[0]!r}; parameters: {', '.join(known)}")
+    if name == "friction" and not set(values) - {"joints"}:
+        return Friction.from_piston(params, joints=tuple(values.get("joints", (1, 2, 3))))
+    if name == "valve_dynamics":
+        values = {"natural_hz": params.spool.natural_hz, "damping": params.spool.damping, **values}
+    return EFFECTS[name](**values)
+
+
+def _value(text: str):
+    if "+" in text:
+        return tuple(_value(t) for t in text.split("+"))
+    try:
+        v = int(text)
+    except ValueError:
+        try:
+            v = float(text)
+        except ValueError:
+            return text
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError(f"{text!r} is not a finite number")
+    return v
+
+
+def parse_effect(spec: str, params: RobotParams) -> Effect:
+    """``NAME[:key=value,key=value]``, lists joined by ``+`` (``joints=1+3``); ValueError names the part."""
+    name, _, rest = spec.partition(":")
+    values = {}
+    for part in filter(None, rest.split(",")):
+        key, eq, text = part.partition("=")
+        if not eq or not key:
+            raise ValueError(f"--effect {spec}: expected key=value, got {part!r}")
+        values[key.strip()] = _value(text.strip())
+    if "joints" in values and not isinstance(values["joints"], tuple):
+        values["joints"] = (values["joints"],)
+    try:
+        return make_effect(name.strip(), params, **values)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"--effect {spec}: {e}") from None
+
+
+__all__ = [
+    "Effect",
+    "Signals",
+    "overrides",
+    "per_joint",
+    "check_joints",
+    "EFFECTS",
+    "LEAK_LAWS",
+    "leak_mass_flow_kg_s",
+    "make_effect",
+    "parse_effect",
+    "Friction",
+    "ValveDynamics",
+    "FlowSaturation",
+    "Delay",
+    "SupplyPressureDrop",
+    "HeatTransfer",
+    "Leakage",
+    "Payload",
+]
