@@ -12,7 +12,7 @@ from dataclasses import fields
 
 from lab.params import RobotParams
 from lab.sim.effects.base import Effect, Signals, check_joints, overrides, per_joint
-from lab.sim.effects.friction import Friction
+from lab.sim.effects.friction import Friction, stribeck_friction
 from lab.sim.effects.leakage import LEAK_LAWS, Leakage, leak_mass_flow_kg_s
 from lab.sim.effects.payload import Payload
 from lab.sim.effects.supply import SupplyPressureDrop
@@ -96,6 +96,7 @@ __all__ = [
     "make_effect",
     "parse_effect",
     "Friction",
+    "stribeck_friction",
     "ValveDynamics",
     "FlowSaturation",
     "Delay",

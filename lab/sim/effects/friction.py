@@ -9,11 +9,30 @@ from lab.params import RobotParams
 from lab.sim.effects.base import Effect, Signals, check_joints, per_joint
 
 
+def stribeck_friction(v, coulomb, static, stribeck_v, viscous, smoothing_v, load_coeff=0.0, load=0.0):
+    """The seal law of MODEL.md §7.1, in any consistent units (force/velocity or torque/rate):
+
+    F = [F_C + mu_L |load| + (F_S - F_C) exp(-(v/v_s)^2)] tanh(v/v_eps) + b v,
+
+    opposing ``v``; ``load`` is the pressure force A (P_a - P_b) (or the pneumatic torque) and
+    ``mu_L`` the load-dependent part (cable hysteresis, seal squeeze rising with pressure).
+    Works on floats and numpy arrays alike (the fits to measured seals use the same function).
+    """
+    x = v / stribeck_v
+    if isinstance(v, float):
+        return (coulomb + load_coeff * abs(load) + (static - coulomb) * math.exp(-x * x)) * math.tanh(
+            v / smoothing_v
+        ) + viscous * v
+    import numpy as np
+
+    return (coulomb + load_coeff * np.abs(load) + (static - coulomb) * np.exp(-x * x)) * np.tanh(v / smoothing_v) + viscous * v
+
+
 @dataclass(frozen=True)
 class Friction(Effect):
     """Stribeck + Coulomb + viscous joint friction, MODEL.md §7.1, written at the joint:
 
-    tau_f = [tau_C + (tau_S - tau_C) exp(-(qd/qd_s)^2)] tanh(qd/qd_eps) + b qd,
+    tau_f = [tau_C + mu_L |tau_air| + (tau_S - tau_C) exp(-(qd/qd_s)^2)] tanh(qd/qd_eps) + b qd,
 
     subtracted from the joint torque as in (27). Per-joint tuples (or one value for all);
     ``joints`` lists the joints (1..3) it acts on.
@@ -25,11 +44,12 @@ class Friction(Effect):
     stribeck_rad_s: float | tuple[float, ...] = 0.22
     viscous_nm_s: float | tuple[float, ...] = 0.2
     smoothing_rad_s: float = 0.03
+    load_coeff: float | tuple[float, ...] = 0.0  #: mu_L of the load-dependent part, on |r A (P_a - P_b)|
 
     name = "friction"
 
     def __post_init__(self) -> None:
-        for f in ("coulomb_nm", "static_nm", "stribeck_rad_s", "viscous_nm_s"):
+        for f in ("coulomb_nm", "static_nm", "stribeck_rad_s", "viscous_nm_s", "load_coeff"):
             object.__setattr__(self, f, per_joint(getattr(self, f), f"friction {f}"))
         object.__setattr__(self, "joints", check_joints(self.joints, "friction"))
         if self.smoothing_rad_s <= 0 or min(self.stribeck_rad_s) <= 0:  # type: ignore[arg-type]
@@ -45,6 +65,7 @@ class Friction(Effect):
         stribeck_m_s: float = 7e-3,
         viscous_n_s_m: float = 200.0,
         smoothing_m_s: float = 1e-3,
+        load_coeff: float = 0.0,
     ) -> Friction:
         """MODEL.md §7.1's piston-seal law F(v), v = r qd, seen at each joint: tau = r F.
 
@@ -59,20 +80,27 @@ class Friction(Effect):
             stribeck_rad_s=tuple(stribeck_m_s / x for x in r),
             viscous_nm_s=tuple(x * x * viscous_n_s_m for x in r),
             smoothing_rad_s=smoothing_m_s / max(r),
+            load_coeff=load_coeff,
         )
 
     def max_rate_per_s(self, params: RobotParams, min_inertia_kgm2: float) -> float:
         slope = max(self.static_nm) / self.smoothing_rad_s + max(self.viscous_nm_s)  # type: ignore[arg-type]
         return slope / min_inertia_kgm2
 
-    def joint_torque_nm(self, j: int, qd: float) -> float:
+    def joint_torque_nm(self, j: int, qd: float, tau_air_nm: float = 0.0) -> float:
         """Friction torque of joint index ``j`` (0-based) at velocity ``qd`` [N m], opposing motion."""
-        tc, ts = self.coulomb_nm[j], self.static_nm[j]  # type: ignore[index]
-        vs, b = self.stribeck_rad_s[j], self.viscous_nm_s[j]  # type: ignore[index]
-        x = qd / vs
-        return (tc + (ts - tc) * math.exp(-x * x)) * math.tanh(qd / self.smoothing_rad_s) + b * qd
+        return stribeck_friction(
+            float(qd),
+            self.coulomb_nm[j],  # type: ignore[index]
+            self.static_nm[j],  # type: ignore[index]
+            self.stribeck_rad_s[j],  # type: ignore[index]
+            self.viscous_nm_s[j],  # type: ignore[index]
+            self.smoothing_rad_s,
+            self.load_coeff[j],  # type: ignore[index]
+            tau_air_nm,
+        )
 
     def torques(self, sig: Signals, e: list[float], de: list[float]) -> None:
         for jn in self.joints:
             j = jn - 1
-            sig.tau_ext[j] -= self.joint_torque_nm(j, sig.qd[j])
+            sig.tau_ext[j] -= self.joint_torque_nm(j, sig.qd[j], sig.tau_air[j])
