@@ -20,6 +20,7 @@ from viser.extras import ViserUrdf
 
 from lab.dashboard.engine import MODES, OUTER, PRESETS, RANGES, Engine, Settings
 from lab.errors import SimulationDiverged
+from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 
 DISPLAY_HZ = 30.0
@@ -45,8 +46,9 @@ def _series(label: str, colour: str, width: float = 1.5, dash: list | None = Non
 class SessionView:
     """The page of one browser tab and its simulations."""
 
-    def __init__(self, client: viser.ClientHandle, urdf: yourdfpy.URDF) -> None:
+    def __init__(self, client: viser.ClientHandle, urdf: yourdfpy.URDF, lessons: list | None = None) -> None:
         self.client = client
+        self.lessons_available = lessons if lessons is not None else []
         self.lock = threading.Lock()
         self.engine = Engine()
         self.paused = False
@@ -97,6 +99,14 @@ class SessionView:
     def _build_gui(self) -> None:
         gui = self.client.gui
         self.controls: dict[str, tuple] = {}
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Lab"):
+            self._build_lab()
+        with tabs.add_tab("Lessons"):
+            self._build_lessons()
+
+    def _build_lab(self) -> None:
+        gui = self.client.gui
         s = self.engine.settings
         gui.add_markdown(
             "**pneumatic-lab** · Bobrow & McDonell's pneumatic 3R arm · bars by the base: chamber pressures (A blue, B red)"
@@ -194,6 +204,56 @@ class SessionView:
             aspect=1.6,
             scales={"x": uplot.Scale(time=False)},
         )
+
+    def _build_lessons(self) -> None:
+        gui = self.client.gui
+        self.lessons = self.lessons_available
+        if not self.lessons:
+            gui.add_markdown("No lessons found in `lessons/`.")
+            return
+        names = tuple(f"{les.number}. {les.title}" for les in self.lessons)
+        self.lesson_pick = gui.add_dropdown("Lesson", names, initial_value=names[0])
+        self.lesson_page = gui.add_markdown("")
+        self.step_text = gui.add_markdown("")
+        row = gui.add_button_group("Step", ("◀ Previous", "Apply this step", "Next ▶"))
+        row.on_click(lambda ev: self._lesson_button(ev.target.value))
+        check = gui.add_button("Check my objective", color="green")
+        check.on_click(lambda _: self.check_objective())
+        self.lesson_feedback = gui.add_markdown("")
+        self.lesson_pick.on_update(lambda _: self._show_lesson(names.index(self.lesson_pick.value), 0))
+        self._show_lesson(0, 0)
+
+    def _show_lesson(self, index: int, step: int) -> None:
+        self.lesson_index, self.step_index = index, step
+        lesson = self.lessons[index]
+        self.lesson_page.content = lesson.markdown()
+        st = lesson.steps[step]
+        sets = ", ".join(f"{k} = {v}" for k, v in st.settings.items()) or "nothing"
+        self.step_text.content = f"**Step {step + 1} of {len(lesson.steps)}.** {st.text}\n\n*Applying it sets: {sets}.*"
+        self.lesson_feedback.content = ""
+
+    def _lesson_button(self, which: str) -> None:
+        lesson = self.lessons[self.lesson_index]
+        if which.startswith("◀"):
+            self._show_lesson(self.lesson_index, max(0, self.step_index - 1))
+        elif which.startswith("Next"):
+            self._show_lesson(self.lesson_index, min(len(lesson.steps) - 1, self.step_index + 1))
+        else:
+            settings = lesson.steps[self.step_index].settings
+            if settings:
+                self.set(**settings)
+                self._sync_controls()
+
+    def check_objective(self) -> tuple[bool, str]:
+        """Run the current lesson's objective on this session; show and return the verdict."""
+        lesson = self.lessons[self.lesson_index]
+        with self.lock:
+            ok, feedback = lesson.objective.check(self.engine)
+        self.lesson_feedback.content = f"**{'Done!' if ok else 'Not yet.'}** {feedback}"
+        self.client.add_notification(
+            "Objective reached" if ok else "Not yet", feedback, color="green" if ok else "yellow", auto_close_seconds=8.0
+        )
+        return ok, feedback
 
     # --- actions ----------------------------------------------------------------------------
 
@@ -364,6 +424,7 @@ class LabServer:
         self.server = viser.ViserServer(host=host, port=port, label="pneumatic-lab", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.urdf = yourdfpy.URDF.load(DEFAULT_URDF)
+        self.lessons = discover_lessons()
         self.sessions: dict[int, SessionView] = {}
         self._lock = threading.Lock()
         self._running = True
@@ -381,7 +442,7 @@ class LabServer:
             )
             client.add_notification("The lab is full", "Every seat is taken; please try again shortly.", color="yellow")
             return
-        view = SessionView(client, self.urdf)
+        view = SessionView(client, self.urdf, self.lessons)
         with self._lock:
             self.sessions[client.client_id] = view
 
