@@ -33,6 +33,7 @@ from lab.logs import write_run
 from lab.model.arm import ArmModel
 from lab.params import N_JOINTS, load_params
 from lab.sim.experiments import PlantSettings, balanced_pressures, make_plant, mid_stroke_q, sidecar
+from lab.sim.mystery import draw_mystery
 from lab.sim.plant import TableContact
 from lab.sim.sensors import Sensors
 from lab.sim.simulator import MEASURED_COLUMNS, Simulation
@@ -65,6 +66,7 @@ class Settings:
     friction: bool = True
     speed: float = 1.0
     seed: int = 0
+    mystery_seed: int = -1  #: >= 0: the plants carry a hidden effect drawn from this seed
 
 
 #: (min, max) of every numeric setting: the page's sliders use them and the server re-checks.
@@ -80,9 +82,10 @@ RANGES = {
     "force_n": (0.0, 240.0),
     "speed": (0.1, 2.0),
     "seed": (0, 2**31 - 1),
+    "mystery_seed": (-1, 2**31 - 1),
 }
 #: Settings that rebuild the plants when they change (the rest apply live).
-REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed")
+REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed", "mystery_seed")
 
 PRESETS = {
     "Fig. 4 at 1 Hz": {
@@ -179,6 +182,7 @@ class Engine:
             valve_dynamics=s.valve_dynamics,
             current_limit_ma=10.0 if s.current_limit else 9.9999,
             friction=s.friction,
+            effects=(draw_mystery(s.mystery_seed).spec,) if s.mystery_seed >= 0 else (),
         )
 
     def rebuild(self) -> None:
