@@ -55,6 +55,7 @@ MOVING_M_S = 1e-3  #: |v| above this is sliding, for the direction check and the
 MIN_SHARE_EACH_WAY = 0.05  #: a run must slide each way for at least this share of its samples
 ARM_BORE_M = 0.0762  #: our arm's bore, ROBOT_SPEC.md (checked against lab.params in the tests)
 REPORT_SPEED_M_S = 0.01  #: piston speed of the scaled sliding torques [m/s]
+DRIFT_NOTE = 0.1  #: a friction band that changes by more than this share over a run gets a note
 
 #: MODEL.md §7.1's plausible ranges for the arm's piston seal (at the piston, and at the joints).
 MODEL_RANGES: dict[str, tuple[float, float]] = {
@@ -296,6 +297,9 @@ def check_motion(r: Resampled) -> None:
 def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: float | None, bore_source: str) -> SealAnalysis:
     """Fit every model of :data:`MODELS` on the pressures but ``holdout_bar``, predict that one (module docstring)."""
     files = ", ".join(str(r.run.path) for r in runs)
+    for r in runs:  # the held-out pressure as the names write it
+        if math.isclose(r.run.nominal_bar, holdout_bar, rel_tol=0.0, abs_tol=1e-9):
+            holdout_bar = r.run.nominal_bar
     held = [r for r in runs if r.run.nominal_bar == holdout_bar]
     train = [r for r in runs if r.run.nominal_bar != holdout_bar]
     have = sorted({r.run.nominal_bar for r in runs})
@@ -328,10 +332,32 @@ def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: 
             notes.append(
                 f"the fitted effective area is {100 * (ratio - 1):+.1f} % off the nominal {bore_mm:g} mm bore: is the bore right?"
             )
+    for r in runs:
+        drift = band_drift(r)
+        if drift is not None and abs(drift) > DRIFT_NOTE:
+            notes.append(
+                f"{r.run.path.name}: the friction band (push minus pull, halved) changes by {100 * drift:+.0f} % from the "
+                "first to the last fifth of the run: the seal is not stationary (running in, warming)"
+            )
     for name in (BASELINE, a.best.name):
         if fits[name].on_bound:
             notes.append(f"{name}: {', '.join(fits[name].on_bound)} ended on its search bound")
     return SealAnalysis(seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, tuple(notes))
+
+
+def band_drift(r: Resampled) -> float | None:
+    """Relative change of the friction half-band (median push force minus median pull force, halved:
+    free of the area) from the first to the last fifth of the run; None without sliding both ways."""
+    t, v, f = r.t_s, r.velocity_m_s, r.force_n
+    edges = np.quantile(t, [0.0, 0.2, 0.8, 1.0])
+    bands = []
+    for lo, hi in ((edges[0], edges[1]), (edges[2], edges[3])):
+        sel = (t >= lo) & (t <= hi)
+        push, pull = f[sel & (v > MOVING_M_S)], f[sel & (v < -MOVING_M_S)]
+        if len(push) < 10 or len(pull) < 10:
+            return None
+        bands.append(0.5 * (float(np.median(push)) - float(np.median(pull))))
+    return bands[1] / bands[0] - 1.0 if bands[0] > 0 else None
 
 
 def _bars(values) -> str:

@@ -1,0 +1,527 @@
+"""The outputs of ``real-data``: JSON documents, figures (PNG bytes) and self-contained HTML reports.
+
+``friction.json`` / ``friction.html`` for :mod:`lab.realdata.friction_fit`, ``leakage.json`` /
+``leakage.html`` for :mod:`lab.realdata.leakage_fit`. Everything is rendered in memory first;
+:func:`write_outputs` then writes each file atomically (a temporary file beside it, moved there),
+so a failure leaves the directory as it was.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from lab.params import RobotParams, load_params
+from lab.realdata import friction_fit as ff
+from lab.realdata import leakage_fit as lf
+from lab.realdata.readers import GAP_FACTOR, VELOCITY_POLYORDER
+from lab.valve_file import write_text_atomic
+
+FRICTION_FORMAT = "lab-real-data-friction/1"
+LEAKAGE_FORMAT = "lab-real-data-leakage/1"
+SOURCE = "shared/data/evazillen (EvaZillen/3D-printed-pneumatic-actuator, CC0 1.0; see SOURCE.md there)"
+MODEL_WORDS = {
+    "coulomb": "Coulomb",
+    "coulomb+viscous": "Coulomb + viscous",
+    "coulomb+stribeck": "Stribeck (no viscous)",
+    "coulomb+load": "Coulomb + pressure term",
+    "coulomb+viscous+stribeck": "Stribeck + viscous (§7.1 without mu_L)",
+    "coulomb+viscous+load": "Coulomb + viscous + pressure term",
+    "coulomb+stribeck+load": "Stribeck + pressure term",
+    "coulomb+viscous+stribeck+load": "§7.1 in full (Stribeck + viscous + mu_L)",
+}
+
+
+def _finite(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+# ----------------------------------------------------------------------------- friction
+
+
+def seal_summary(a: ff.SealAnalysis) -> str:
+    """One sentence: the best model against Coulomb friction at the held-out pressure, and the effect."""
+    best, base = a.best, a.baseline
+    text = (
+        f"{a.seal} at the held-out {a.holdout_bar:g} bar: best {best.name} {best.holdout_rms_n:.2f} N RMS, "
+        f"Coulomb {base.holdout_rms_n:.2f} N (margin {a.margin_n:.2f} N, {a.margin_pct:.0f} %)"
+    )
+    dom = a.dominant_effect
+    if dom is None:
+        return text + "; no effect added alone to Coulomb friction lowers the held-out error"
+    red = a.reduction_alone_n(dom)
+    share = f", {100 * red / a.margin_n:.0f} % of the gap" if a.margin_n > 0 else ""
+    return text + f"; {ff.EFFECT_WORDS[dom].split(' (')[0]} removes most: {red:.2f} N{share}"
+
+
+def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | None = None) -> dict:
+    """The ``friction.json`` document (keys in the module docstring of the command)."""
+    params = params or load_params()
+    seals = {}
+    holdout = analyses[0].holdout_bar if analyses else None
+    for a in analyses:
+        best = a.best
+        bore_m, bore_how = ff.scaling_bore_m(a, best.law)
+        pressures = sorted({r.run.nominal_bar for r in a.runs})
+        scaled = ff.scaled_to_arm(best.law, bore_m, pressures, params)
+        scaled_c = ff.scaled_to_arm(a.baseline.law, bore_m, pressures, params)
+        dom = a.dominant_effect
+        seals[a.seal] = {
+            "bore_mm": a.bore_mm,
+            "bore_source": a.bore_source,
+            "files": [
+                {
+                    "path": str(r.run.path),
+                    "pressure_bar": r.run.nominal_bar,
+                    "median_gauge_bar": float(np.median(r.run.gauge_pa)) / 1e5,
+                    "rows": r.run.n_samples,
+                    "resampled": r.n_samples,
+                    "segments": len(r.segments),
+                    "rows_dropped": r.n_dropped,
+                    "role": "held out" if r.run.nominal_bar == a.holdout_bar else "fit",
+                }
+                for r in a.runs
+            ],
+            "train_bar": list(a.train_bar),
+            "holdout_bar": a.holdout_bar,
+            "models": {
+                name: {
+                    "effects": list(f.effects),
+                    "params": f.law.as_dict(),
+                    "train_rms_n": f.train_rms_n,
+                    "holdout_rms_n": f.holdout_rms_n,
+                    "on_bound": list(f.on_bound),
+                }
+                for name, f in a.fits.items()
+            },
+            "ranking": list(a.ranking),
+            "best": best.name,
+            "best_holdout_rms_n": best.holdout_rms_n,
+            "coulomb_holdout_rms_n": a.baseline.holdout_rms_n,
+            "margin_n": a.margin_n,
+            "margin_pct": a.margin_pct,
+            "effects_alone": {e: {"reduction_n": a.reduction_alone_n(e), "words": ff.EFFECT_WORDS[e]} for e in ff.EFFECTS},
+            "dominant_effect": None
+            if dom is None
+            else {
+                "effect": dom,
+                "words": ff.EFFECT_WORDS[dom],
+                "reduction_n": a.reduction_alone_n(dom),
+                "share_of_gap_pct": _finite(100 * a.reduction_alone_n(dom) / a.margin_n) if a.margin_n > 0 else None,
+            },
+            "area": {
+                "fitted_m2": best.law.area_m2,
+                "nominal_m2": a.nominal_area_m2,
+                "ratio": None if a.nominal_area_m2 is None else best.law.area_m2 / a.nominal_area_m2,
+            },
+            "scaled_to_arm": {"model": best.name, "bore_used": bore_how, **scaled, "coulomb_model": scaled_c},
+            "summary": seal_summary(a),
+            "notes": list(a.notes),
+        }
+    return {
+        "format": FRICTION_FORMAT,
+        "source": SOURCE,
+        "holdout_bar": holdout,
+        "method": {
+            "law": "F = A_eff p + [F_C + mu_L |A_eff p| + (F_S - F_C) exp(-(v/v_s)^2)] tanh(v/v_eps) + b v "
+            "(lab.sim.effects.friction.stribeck_friction), p gauge",
+            "velocity": {
+                "resampling": "uniform grid at the median interval, linear interpolation within segments",
+                "gap": f"a new segment after an interval longer than {GAP_FACTOR:g} median intervals",
+                "differentiator": f"Savitzky-Golay, polynomial order {VELOCITY_POLYORDER}",
+                "window_samples": analyses[0].runs[0].window if analyses else None,
+            },
+            "fit": "non-negative least squares for A_eff, F_C, F_S - F_C, b, mu_L A_eff; bounded search for v_eps, v_s; "
+            "every pressure file weighs the same",
+            "smoothing_bounds_m_s": list(ff.SMOOTHING_BOUNDS_M_S),
+            "stribeck_bounds_m_s": list(ff.STRIBECK_BOUNDS_M_S),
+            "rms": "measured minus predicted rod force over every resampled sample of the held-out runs [N]",
+            "scaling": "friction per unit of seal perimeter: F_C, F_S, b times D_arm/D, mu_L times D/D_arm; "
+            "joint torque tau = r F by lab.sim.effects.friction.Friction.from_piston",
+        },
+        "seals": seals,
+    }
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=85)
+    return buf.getvalue()
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def friction_figures(analyses: list[ff.SealAnalysis]) -> list[tuple[str, bytes]]:
+    """(caption, PNG) per seal: the hysteresis loops, friction against position, measured and predicted;
+    then the held-out RMS of every model."""
+    plt = _plt()
+    out = []
+    for a in analyses:
+        runs = sorted(a.runs, key=lambda r: r.run.nominal_bar)
+        best, base = a.best.law, a.baseline.law
+        fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 3.6), squeeze=False, sharey=True)
+        for ax, r in zip(axes[0], runs):
+            x, p, f = r.position_m * 1e3, r.gauge_pa, r.force_n
+            offset = best.area_m2 * p  # the pressure force of the best model, taken off everything
+            ax.plot(x, f - offset, ".", color="0.6", ms=1.2, label="measured")
+            for seg in r.segments:
+                xs = seg.position_m * 1e3
+                ax.plot(
+                    xs, base.force_n(seg.velocity_m_s, seg.gauge_pa) - best.area_m2 * seg.gauge_pa, "--", color="tab:red", lw=0.7
+                )
+                ax.plot(xs, best.friction_n(seg.velocity_m_s, seg.gauge_pa), "-", color="tab:blue", lw=0.9)
+            held = r.run.nominal_bar == a.holdout_bar
+            rms = a.best.holdout_rms_n if held else ff.rms_n(best, [r])
+            ax.set_title(
+                f"{r.run.nominal_bar:g} bar{' (held out)' if held else ''}: best {rms:.2f} N rms",
+                fontsize=9,
+                color="tab:purple" if held else "black",
+            )
+            ax.set_xlabel("position [mm] (+ = pushed in)")
+            ax.grid(alpha=0.3)
+        axes[0, 0].set_ylabel("F - A_eff p [N]")
+        axes[0, 0].plot([], [], "-", color="tab:blue", label=f"best: {a.best.name}")
+        axes[0, 0].plot([], [], "--", color="tab:red", label="Coulomb")
+        axes[0, 0].legend(fontsize=7, loc="best")
+        fig.suptitle(f"{a.seal}: friction loops, fitted on {', '.join(f'{b:g}' for b in a.train_bar)} bar", fontsize=10)
+        fig.tight_layout()
+        out.append(
+            (
+                f"{a.seal}: measured rod force minus the best model's pressure force A_eff p (grey), the best model's "
+                f"friction (blue) and Coulomb friction's prediction (red dashed), at every pressure; "
+                f"the {a.holdout_bar:g} bar panel was not used in the fit",
+                _png(fig),
+            )
+        )
+        plt.close(fig)
+    if analyses:
+        names = list(ff.model_name(e) for e in ff.MODELS)
+        fig, ax = plt.subplots(figsize=(9.0, 3.8))
+        width = 0.8 / len(analyses)
+        for k, a in enumerate(analyses):
+            ax.bar(np.arange(len(names)) + k * width, [a.fits[n].holdout_rms_n for n in names], width, label=a.seal)
+        ax.set_xticks(np.arange(len(names)) + 0.4 - width / 2)
+        ax.set_xticklabels(
+            [n.replace("coulomb", "C").replace("viscous", "v").replace("stribeck", "S").replace("load", "mu_L") for n in names],
+            fontsize=8,
+        )
+        ax.set_ylabel(f"held-out RMS at {analyses[0].holdout_bar:g} bar [N]")
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        out.append(("Held-out RMS force error of every model (C Coulomb, v viscous, S Stribeck, mu_L pressure term)", _png(fig)))
+        plt.close(fig)
+    return out
+
+
+_STYLE = """<style>body{font-family:sans-serif;max-width:64em;margin:2em auto;line-height:1.4}
+table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:.2em .5em;font-size:.9em}
+td.num{text-align:right}tr.best td{background:#e6f0ff}img{max-width:100%}figcaption{font-size:.9em;color:#444}</style>"""
+
+
+def _figs(figures: list[tuple[str, bytes]]) -> str:
+    e = html.escape
+    return "".join(
+        f'<figure><img src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}" alt="{e(cap)}">'
+        f"<figcaption>{e(cap)}</figcaption></figure>"
+        for cap, png in figures
+    )
+
+
+def _range(r: tuple[float, float], scale: float = 1.0, fmt: str = "{:g}") -> str:
+    return f"{fmt.format(r[0] * scale)}–{fmt.format(r[1] * scale)}"
+
+
+def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
+    e = html.escape
+    R = ff.MODEL_RANGES
+    parts = []
+    for a in analyses:
+        d = doc["seals"][a.seal]
+        rows = "".join(
+            f"<tr{' class=best' if n == a.best.name else ''}><td>{k + 1}</td><td>{e(n)}</td><td>{e(MODEL_WORDS.get(n, n))}</td>"
+            f"<td class=num>{a.fits[n].holdout_rms_n:.3f}</td><td class=num>{a.fits[n].train_rms_n:.3f}</td>"
+            f"<td class=num>{a.fits[n].law.area_m2 * 1e6:.2f}</td><td class=num>{a.fits[n].law.coulomb_n:.2f}</td>"
+            f"<td class=num>{a.fits[n].law.static_n:.2f}</td><td class=num>{a.fits[n].law.stribeck_m_s * 1e3:.2f}</td>"
+            f"<td class=num>{a.fits[n].law.viscous_n_s_m:.1f}</td><td class=num>{a.fits[n].law.load_coeff:.4f}</td>"
+            f"<td class=num>{a.fits[n].law.smoothing_m_s * 1e3:.2f}</td></tr>"
+            for k, n in enumerate(a.ranking)
+        )
+        effects = "".join(
+            f"<tr><td>{e(x)}</td><td>{e(ff.EFFECT_WORDS[x])}</td><td class=num>{a.reduction_alone_n(x):+.3f}</td></tr>"
+            for x in ff.EFFECTS
+        )
+        s = d["scaled_to_arm"]
+        pc = s["piston"]
+        sliding = "".join(
+            f"<tr><td>sliding force and torque at ΔP = {bar} bar, {1e3 * s['sliding_speed_m_s']:g} mm/s</td>"
+            f"<td class=num>{v['force_n']:.1f} N; {', '.join(f'{t:.2f}' for t in v['torque_nm'])} N·m</td>"
+            f"<td>F<sub>C</sub> {_range(R['coulomb_n'])} N; τ<sub>C</sub> {_range(R['tau_c_nm_j1_j2'])} (J1, J2), "
+            f"{_range(R['tau_c_nm_j3'])} N·m (J3)</td></tr>"
+            for bar, v in s["sliding_at_bar"].items()
+        )
+        tau = s["tau_c_nm"]
+        vs_note = "" if "stribeck" in a.best.effects else " (not in the model)"
+        area = d["area"]
+        ratio = (
+            "" if area["ratio"] is None else f" ({100 * (area['ratio'] - 1):+.1f} % against the nominal {a.bore_mm:g} mm bore)"
+        )
+        notes = "".join(f"<li>{e(n)}</li>" for n in a.notes) or "<li>none</li>"
+        files = "".join(
+            f"<tr><td>{e(Path(f['path']).name)}</td><td class=num>{f['pressure_bar']:g}</td>"
+            f"<td class=num>{f['median_gauge_bar']:.3f}</td><td class=num>{f['rows']}</td><td class=num>{f['resampled']}</td>"
+            f"<td class=num>{f['segments']}</td><td>{f['role']}</td></tr>"
+            for f in d["files"]
+        )
+        parts.append(f"""<h2>{e(a.seal)}</h2>
+<p><b>{e(seal_summary(a))}.</b></p>
+<p>Bore: {"unknown" if a.bore_mm is None else f"{a.bore_mm:g} mm"} ({e(a.bore_source)}); fitted effective area
+{area["fitted_m2"] * 1e6:.2f} mm²{ratio}.</p>
+<table><tr><th>rank</th><th>model</th><th></th><th>held-out RMS [N]</th><th>fit RMS [N]</th><th>A<sub>eff</sub> [mm²]</th>
+<th>F<sub>C</sub> [N]</th><th>F<sub>S</sub> [N]</th><th>v<sub>s</sub> [mm/s]</th><th>b [N·s/m]</th><th>μ<sub>L</sub></th>
+<th>v<sub>eps</sub> [mm/s]</th></tr>{rows}</table>
+<p>Each effect added alone to Coulomb friction (held-out RMS of Coulomb minus that of Coulomb + the effect):</p>
+<table><tr><th>effect</th><th>meaning</th><th>reduction [N]</th></tr>{effects}</table>
+<p>The best model scaled to our arm's {1e3 * s["arm_bore_m"]:.1f} mm bore (per unit of seal perimeter, from the
+{e(s["bore_used"])}, D = {1e3 * s["bore_m"]:.2f} mm, factor {s["scale"]:.3f}), beside MODEL.md §7.1:</p>
+<table><tr><th>quantity</th><th>this seal, scaled</th><th>MODEL.md §7.1</th></tr>
+<tr><td>F<sub>C</sub> [N]</td><td class=num>{pc["coulomb_n"]:.2f}</td><td>{_range(R["coulomb_n"])}</td></tr>
+<tr><td>F<sub>S</sub> [N]</td><td class=num>{pc["static_n"]:.2f}</td><td>{_range(R["static_n"])}</td></tr>
+<tr><td>v<sub>s</sub> [mm/s]</td><td class=num>{1e3 * pc["stribeck_m_s"]:.2f}{vs_note}</td>
+<td>{_range(R["stribeck_m_s"], 1e3)}</td></tr>
+<tr><td>b [N·s/m]</td><td class=num>{pc["viscous_n_s_m"]:.1f}</td><td>{_range(R["viscous_n_s_m"])}</td></tr>
+<tr><td>μ<sub>L</sub> (on |A ΔP|)</td><td class=num>{pc["load_coeff"]:.4f}</td><td>{_range(R["load_coeff"])}</td></tr>
+<tr><td>τ<sub>C</sub> = r F<sub>C</sub> [N·m], J1, J2, J3</td><td class=num>{", ".join(f"{t:.3f}" for t in tau)}</td>
+<td>{_range(R["tau_c_nm_j1_j2"])} (J1, J2), {_range(R["tau_c_nm_j3"])} (J3)</td></tr>
+{sliding}</table>
+<h3>Files</h3><table><tr><th>file</th><th>bar (name)</th><th>median gauge [bar]</th><th>rows</th><th>resampled</th>
+<th>segments</th><th>role</th></tr>{files}</table>
+<h3>Notes</h3><ul>{notes}</ul>""")
+    method = doc["method"]
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Real data: seal friction</title>{_STYLE}</head><body>
+<h1>Seal friction of measured cylinders, held out at {doc["holdout_bar"]:g} bar</h1>
+<p>Data: {e(SOURCE)}: single-acting 3D-printed cylinders, not our arm. Model of the rod force:
+<code>{e(method["law"])}</code>. Every model is fitted on all pressures but the held-out one ({e(method["fit"])}),
+then predicts the rod force at the held-out pressure from its measured pressure and velocity;
+models are ranked by the RMS error of that prediction. Velocity: {e(method["velocity"]["differentiator"])} over
+{method["velocity"]["window_samples"]} samples after {e(method["velocity"]["resampling"])}
+({e(method["velocity"]["gap"])}).</p>
+{"".join(parts)}
+{_figs(friction_figures(analyses))}
+</body></html>
+"""
+
+
+# ------------------------------------------------------------------------------ leakage
+
+
+def leakage_document(
+    analyses: list[lf.ChamberAnalysis], baseline_name: str, params: RobotParams | None = None, volume_m3: float | None = None
+) -> dict:
+    params = params or load_params()
+    air = params.air
+    base = lf.find_baseline(analyses, baseline_name)
+    chambers = {}
+    for a in analyses:
+        laws = {}
+        for law, f in a.fits.items():
+            ratio = None if base is None else f.kappa / base.fits[law].kappa
+            laws[law] = {
+                "kappa": f.kappa,
+                "kappa_units": f"{lf.COEFF_UNITS[law]} per m^3 of chamber (C / V)",
+                "p0_pa": f.p0_pa,
+                "train_rms_kpa": f.train_rms_pa / 1e3,
+                "holdout_rms_kpa": f.holdout_rms_pa / 1e3,
+                "decay_kpa_s_at_5bar": f.decay_pa_s_at_ref / 1e3,
+                "ratio_to_baseline": ratio,
+            }
+        p, t = a.gauge_pa, a.t_s
+        chambers[a.material] = {
+            "path": str(a.run.path),
+            "rows": a.run.n_samples,
+            "decay": {
+                "start_s": float(t[a.start]),
+                "split_s": float(t[a.split]),
+                "stop_s": float(t[a.stop - 1]),
+                "start_gauge_bar": float(p[a.start]) / 1e5,
+                "stop_gauge_bar": float(p[a.stop - 1]) / 1e5,
+                "drop_pct": 100 * a.drop_fraction,
+            },
+            "laws": laws,
+            "ranking": list(a.ranking),
+            "best": a.best.law,
+            "constant_holdout_rms_kpa": a.constant_rms_pa / 1e3,
+            "sensor_step_kpa": a.step_pa / 1e3,
+            "distinguishable": a.distinguishable(),
+            "scaled_to_arm": {
+                "best": {"law": a.best.law, **lf.scaled_to_arm(a.best, params, volume_m3)},
+                "linear": lf.scaled_to_arm(a.fits["linear"], params, volume_m3),
+            },
+            "summary": chamber_summary(a, base),
+            "notes": list(a.notes),
+        }
+    polytropic = analyses[0].polytropic_n if analyses else 1.0
+    return {
+        "format": LEAKAGE_FORMAT,
+        "source": SOURCE,
+        "assumption": ("isothermal closed chamber (pV = mRT at T_s)" if polytropic == 1.0 else f"polytropic, n = {polytropic:g}")
+        + ": dp/dt = -(n R T / V) mdot(law, C, p, p_atm) with lab.sim.effects.leakage.leak_mass_flow_kg_s; "
+        "the unknown volume V is folded into kappa = C / V",
+        "polytropic_n": polytropic,
+        "temperature_k": air.t_supply_k,
+        "p_atm_pa": air.p_atm_pa,
+        "baseline": None if base is None else base.material,
+        "volume_m3": volume_m3,
+        "method": (
+            "the decay (after a leading plateau, until the gauge pressure falls below "
+            f"{lf.EMPTY_FRACTION:.0%} of its start) is cut in two halves of time; kappa and the initial pressure "
+            "are fitted by least squares on the integrated trajectory of the first half, which then predicts the second"
+        ),
+        "chambers": chambers,
+    }
+
+
+def chamber_summary(a: lf.ChamberAnalysis, base: lf.ChamberAnalysis | None) -> str:
+    order = " < ".join(f"{law} {a.fits[law].holdout_rms_pa / 1e3:.3f}" for law in a.ranking)
+    text = f"{a.material}: held-out RMS [kPa] {order}"
+    if not a.distinguishable():
+        text += " (within one sensor step: not distinguishable)"
+    if base is not None and base is not a:
+        text += f"; linear leak {a.fits['linear'].kappa / base.fits['linear'].kappa:.3g} x {base.material}'s"
+    return text
+
+
+def leakage_figures(analyses: list[lf.ChamberAnalysis], params: RobotParams | None = None) -> list[tuple[str, bytes]]:
+    plt = _plt()
+    air = (params or load_params()).air
+    colours = {"linear": "tab:blue", "laminar": "tab:orange", "orifice": "tab:green"}
+    n = len(analyses)
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.3 * rows), squeeze=False)
+    for ax, a in zip(axes.flat, analyses):
+        t, p = a.t_s, a.gauge_pa
+        ax.plot(t, p / 1e5, ".", color="0.6", ms=1.5, label="measured")
+        tt = t[a.start : a.stop]
+        for law, f in a.fits.items():
+            model = lf.simulate(law, f.kappa, f.p0_pa, tt, air, a.polytropic_n) - air.p_atm_pa
+            ax.plot(tt, model / 1e5, "-", color=colours[law], lw=1.0, label=f"{law} {f.holdout_rms_pa / 1e3:.2f} kPa")
+        ax.axvline(t[a.split], color="k", lw=0.7, ls=":")
+        ax.set_title(f"{a.material} (best {a.best.law})", fontsize=9)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("gauge [bar]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    out = [
+        (
+            "Chamber pressure (grey) and each leak law fitted on the first half of the decay (left of the dotted line), "
+            "predicting the second; legend: held-out RMS",
+            _png(fig),
+        )
+    ]
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    names = [a.material for a in analyses]
+    ax.bar(names, [a.fits["linear"].decay_pa_s_at_ref / 1e3 for a in analyses], color="tab:blue")
+    lo, hi = lf.MODEL_RANGES["decay_kpa_s"]
+    ax.axhspan(lo, hi, color="tab:red", alpha=0.2, label="MODEL.md §7.6 (arm, mid volume)")
+    ax.set_yscale("log")
+    ax.set_ylabel("decay at 5 bar gauge [kPa/s]")
+    ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    out.append(("Pressure decay rate at 5 bar gauge, linear law, against MODEL.md §7.6's range for the arm", _png(fig)))
+    plt.close(fig)
+    return out
+
+
+def leakage_html(analyses: list[lf.ChamberAnalysis], doc: dict, params: RobotParams | None = None) -> str:
+    e = html.escape
+    base = doc["baseline"]
+    rows = []
+    for a in analyses:
+        d = doc["chambers"][a.material]
+        for k, law in enumerate(a.ranking):
+            f = d["laws"][law]
+            ratio = "–" if f["ratio_to_baseline"] is None else f"{f['ratio_to_baseline']:.3g}"
+            first = k == 0
+            rows.append(
+                f"<tr{' class=best' if first else ''}><td>{e(a.material) if first else ''}</td><td>{k + 1}</td><td>{law}</td>"
+                f"<td class=num>{f['holdout_rms_kpa']:.3f}</td><td class=num>{f['train_rms_kpa']:.3f}</td>"
+                f"<td class=num>{f['kappa']:.4g}</td><td class=num>{ratio}</td><td class=num>{f['decay_kpa_s_at_5bar']:.4g}</td>"
+                f"<td class=num>{d['constant_holdout_rms_kpa']:.3f}</td></tr>"
+            )
+    scaled = "".join(
+        f"<tr><td>{e(a.material)}</td><td class=num>{d['scaled_to_arm']['linear']['decay_kpa_s_at_5bar']:.4g}</td>"
+        f"<td class=num>{d['scaled_to_arm']['linear']['coeff_same_decay_in_arm']:.3g}</td>"
+        + (f"<td class=num>{d['scaled_to_arm']['linear']['coeff_in_chamber']:.3g}</td>" if doc["volume_m3"] is not None else "")
+        + "</tr>"
+        for a in analyses
+        for d in [doc["chambers"][a.material]]
+    )
+    v_mid = lf.arm_mid_volume_m3(params or load_params())
+    r = lf.MODEL_RANGES
+    notes = (
+        "".join(f"<li>{e(a.material)}: {e(n)}</li>" for a in analyses for n in doc["chambers"][a.material]["notes"])
+        or "<li>none</li>"
+    )
+    summaries = "".join(f"<li>{e(doc['chambers'][a.material]['summary'])}</li>" for a in analyses)
+    vol_head = "<th>C in the chamber (its volume given) [kg/(s·Pa)]</th>" if doc["volume_m3"] is not None else ""
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Real data: chamber leakage</title>{_STYLE}</head><body>
+<h1>Leakage of measured closed chambers</h1>
+<p>Data: {e(SOURCE)}. Model: {e(doc["assumption"])}. {e(doc["method"])}. Ratios are to the
+{e(base or "baseline (none given)")} chamber, law by law; they are ratios of the leak coefficient C when the
+chambers have the same volume.</p>
+<ul>{summaries}</ul>
+<table><tr><th>chamber</th><th>rank</th><th>law</th><th>held-out RMS [kPa]</th><th>fit RMS [kPa]</th>
+<th>kappa = C/V</th><th>ratio to {e(base or "–")}</th><th>decay at 5 bar [kPa/s]</th>
+<th>constant pressure, held-out RMS [kPa]</th></tr>{"".join(rows)}</table>
+<p>kappa units per m³ of chamber: linear kg/(s·Pa), laminar kg/(s·Pa²), orifice m² (the area of (14)).</p>
+<h2>Beside MODEL.md §7.6 (linear law)</h2>
+<p>The decay rate at 5 bar gauge needs no volume; the equivalent C<sub>LC</sub> is the coefficient that gives our J1
+chamber at mid-stroke (V = {v_mid * 1e6:.0f} cm³) the same decay. MODEL.md §7.6: C<sub>LC</sub>
+{_range(r["c_lc_kg_s_pa"], fmt="{:.0e}")} kg/(s·Pa), decay {_range(r["decay_kpa_s"])} kPa/s at mid volume.
+The slow chambers were measured near 7.5 bar: their 5 bar value is the law's.</p>
+<table><tr><th>chamber</th><th>decay at 5 bar [kPa/s]</th><th>equivalent C<sub>LC</sub> in our chamber [kg/(s·Pa)]</th>
+{vol_head}</tr>{scaled}</table>
+<h2>Notes</h2><ul>{notes}</ul>
+{_figs(leakage_figures(analyses, params))}
+</body></html>
+"""
+
+
+# ------------------------------------------------------------------------------ writing
+
+
+def render_json(doc: dict) -> str:
+    return json.dumps(doc, indent=2, allow_nan=False) + "\n"
+
+
+def write_outputs(out_dir: str | Path, files: dict[str, str]) -> list[Path]:
+    """Write ``{name: text}`` into ``out_dir`` (created), each file atomically; return the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, text in files.items():
+        write_text_atomic(out / name, text)
+        paths.append(out / name)
+    return paths
