@@ -1,0 +1,113 @@
+"""The rigid-body and tip-force levels: pressure torque against the inverse dynamics, Eq. (27).
+
+From measured signals only, at every sample of the joints that move (locked joints are left
+out: the lock's reaction torque is not measured):
+
+    e = r A (P_a - P_b) - [M(q) qdd + C(q, qd) qd + G(q)] - J^T f              [N m]
+
+with q, qd, qdd cubic Savitzky-Golay estimates from the encoders, the pressures smoothed by
+the same filter, and f the force the tip exerts on the environment (LOG_FORMAT.md's fx, fy,
+fz) when the run is in contact; without a force sensor a run with a ``contact`` plane has no
+rigid-body level. The tip-force level maps the same error to the tip, the pressure-based
+estimate of MODEL.md §5.6 minus the sensor: e_F = J^-T e [N], on the samples in contact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from lab.diagnosis.data import RunData, savgol
+from lab.model.arm import ArmModel
+from lab.params import RobotParams
+
+WINDOW_S = 0.06  #: cubic Savitzky-Golay window of angles, torques and forces [s]
+EDGE_S = 0.05  #: samples this close to either end of a run are left out [s]
+CONTACT_N = 5.0  #: a sample is in contact when the measured tip force exceeds this [N]
+COND_MAX = 50.0  #: tip-force samples where J is worse conditioned than this are left out
+
+
+def sg_kernel(window_s: float, dt: float, order: int = 3) -> np.ndarray:
+    """The interior smoothing weights of :func:`savgol` (for the noise algebra)."""
+    from scipy.signal import savgol_coeffs
+
+    w = int(round(window_s / dt))
+    w = max(w, order + 2 + (order % 2 == 0))
+    if w % 2 == 0:
+        w += 1
+    return savgol_coeffs(w, order)
+
+
+class RigidLevel:
+    """One run's torque errors and the regressors of the rigid-body candidates."""
+
+    def __init__(self, run: RunData, params: RobotParams, arm: ArmModel, heavy: ArmModel) -> None:
+        self.run = run
+        dt = run.dt
+        self.free = run.free
+        n = run.n
+        self.usable = bool(self.free) and (run.contact is None or run.f is not None)
+        cyl = params.cylinders
+        self.ra = np.array([c.pulley_radius_m * c.area_m2 for c in cyl])
+        self.kernel = sg_kernel(WINDOW_S, dt)
+        edge = int(round(EDGE_S / dt)) + len(self.kernel) // 2
+        idx = np.arange(n)
+        self.valid = (idx >= edge) & (idx < n - edge)
+        self.fit = self.valid & (idx < run.n_fit - len(self.kernel) // 2)
+        self.held = self.valid & (idx >= run.n_fit + len(self.kernel) // 2)
+        q = savgol(run.q, WINDOW_S, dt)
+        qd = savgol(run.q, WINDOW_S, dt, deriv=1)
+        qdd = savgol(run.q, WINDOW_S, dt, deriv=2)
+        for j in run.locked:
+            q[:, j - 1] = np.median(run.q[:, j - 1])
+            qd[:, j - 1] = 0.0
+            qdd[:, j - 1] = 0.0
+        self.q, self.qd, self.qdd = q, qd, qdd
+        self.tau = self.ra * savgol(run.pa - run.pb, WINDOW_S, dt)  #: (n, 3) pressure torque [N m]
+        self.f = None if run.f is None else savgol(run.f, WINDOW_S, dt)
+        self.in_contact = np.zeros(n, dtype=bool)
+        self.err = np.full((n, 3), np.nan)
+        self.payload = np.zeros((n, 3))  #: torque of 1 kg more at the tip [N m/kg]
+        self.jac = np.zeros((n, 3, 3))
+        if not self.usable:
+            return
+        ident = np.empty((n, 3))
+        m0, d0, m1, d1 = arm.model, arm.data, heavy.model, heavy.data
+        for k in range(n):
+            ident[k] = pin.rnea(m0, d0, q[k], qd[k], qdd[k])
+            self.payload[k] = pin.rnea(m1, d1, q[k], qd[k], qdd[k]) - ident[k]
+            self.jac[k] = arm.tip_jacobian(q[k])
+        if self.f is not None and run.contact is not None:
+            ident += np.einsum("kij,ki->kj", self.jac, self.f)  # J^T f
+            self.in_contact = np.linalg.norm(self.f, axis=1) > CONTACT_N
+        err = self.tau - ident
+        for j in range(3):
+            if j in self.free:
+                self.err[:, j] = err[:, j]
+        self.torque_noise = self.ra * np.sqrt(run.pressure_noise_pa[:3] ** 2 + run.pressure_noise_pa[3:] ** 2)
+
+    def noise_var(self, delta: np.ndarray, mask: np.ndarray) -> float:
+        """Variance [N^2 m^2] of sum_k n_k delta_k over the ``mask`` samples, n the torque error's
+        part due to the pressure transducers (white, smoothed by the filter): for the test of
+        :mod:`lab.diagnosis.significance`."""
+        total = 0.0
+        for j in self.free:
+            d = np.where(mask, np.nan_to_num(delta[:, j]), 0.0)
+            b = np.convolve(d, self.kernel[::-1], mode="full")
+            total += self.torque_noise[j] ** 2 * float(np.dot(b, b))
+        return total
+
+    def noise_ms(self) -> np.ndarray:
+        """(3,) expected square of the noise in one sample's error [N^2 m^2]."""
+        return self.torque_noise**2 * float(np.dot(self.kernel, self.kernel))
+
+    def tip_errors(self, err: np.ndarray) -> np.ndarray:
+        """(n, 3) tip-force error J^-T e [N] on well-conditioned samples in contact, else nan."""
+        out = np.full((self.run.n, 3), np.nan)
+        if self.f is None or not self.in_contact.any() or len(self.free) < 3:
+            return out
+        for k in np.nonzero(self.in_contact & self.valid)[0]:
+            jt = self.jac[k].T
+            if np.linalg.cond(jt) < COND_MAX:
+                out[k] = np.linalg.solve(jt, err[k])
+        return out
