@@ -289,7 +289,7 @@ def check_motion(r: Resampled) -> None:
         share = float(np.mean(sign * v > MOVING_M_S))
         if share < MIN_SHARE_EACH_WAY:
             raise RealDataError(
-                f"{r.run.path}: column 5 (position_mm): the piston slides {word} in only {share:.1%} of the samples "
+                f"{r.run.path}: column 5 (position_mm): the piston slides {word} during only {share:.1%} of the samples "
                 f"(faster than {MOVING_M_S * 1e3:g} mm/s); a friction run must push in and pull out"
             )
 
