@@ -8,6 +8,8 @@ in-process through a small argparse parser holding ``lab.realdata.add_arguments`
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import math
 import shutil
@@ -47,13 +49,14 @@ def need_data() -> None:
         pytest.skip(f"the shipped measurements are not in {DATA} (expected beside the repository in shared/data)")
 
 
-def cli(capsys, *argv) -> tuple[int, str, str]:
+def cli(*argv) -> tuple[int, str, str]:
     """``python -m lab real-data ARGV`` in-process: (exit status, stdout, stderr)."""
     parser = argparse.ArgumentParser(prog="python -m lab real-data")
     realdata.add_arguments(parser)
-    rc = realdata.run(parser.parse_args([str(a) for a in argv]))
-    out = capsys.readouterr()
-    return rc, out.out, out.err
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = realdata.run(parser.parse_args([str(a) for a in argv]))
+    return rc, out.getvalue(), err.getvalue()
 
 
 def assert_one_line_error(rc: int, err: str, *fragments: str) -> None:
@@ -278,7 +281,7 @@ def _friction_cases():
 
 
 @pytest.mark.parametrize(("case", "text", "fragments"), _friction_cases(), ids=[c[0] for c in _friction_cases()])
-def test_malformed_friction_file_one_line_exit_2_nothing_written(tmp_path, capsys, case, text, fragments):
+def test_malformed_friction_file_one_line_exit_2_nothing_written(tmp_path, case, text, fragments):
     good = [tmp_path / f"S_{b}bar.csv" for b in (1, 5)]
     for p, b in zip(good, (1, 5)):
         p.write_text(friction_text(LAW, b, cycles=1), newline="")
@@ -288,34 +291,34 @@ def test_malformed_friction_file_one_line_exit_2_nothing_written(tmp_path, capsy
         read_friction_run(bad)
     assert str(bad) in str(e.value) and "\n" not in str(e.value)
     out = tmp_path / "out"
-    rc, _, err = cli(capsys, "friction", *good, bad, "--holdout-bar", 5, "--out", out)
+    rc, _, err = cli("friction", *good, bad, "--holdout-bar", 5, "--out", out)
     assert_one_line_error(rc, err, str(bad), *fragments)
     assert not out.exists()
 
 
-def test_friction_file_not_text_or_missing_or_badly_named(tmp_path, capsys):
+def test_friction_file_not_text_or_missing_or_badly_named(tmp_path):
     out = tmp_path / "out"
     binary = tmp_path / "B_3bar.csv"
     binary.write_bytes(friction_text(LAW, 3.0, cycles=1).encode() + b"\r\n\xff\xfe")
-    rc, _, err = cli(capsys, "friction", binary, "--holdout-bar", 3, "--out", out)
+    rc, _, err = cli("friction", binary, "--holdout-bar", 3, "--out", out)
     assert_one_line_error(rc, err, str(binary), "not text (byte 0xff)")
-    rc, _, err = cli(capsys, "friction", tmp_path / "none_3bar.csv", "--holdout-bar", 3, "--out", out)
+    rc, _, err = cli("friction", tmp_path / "none_3bar.csv", "--holdout-bar", 3, "--out", out)
     assert_one_line_error(rc, err, "none_3bar.csv: file not found")
     named = tmp_path / "O-ring.csv"
     named.write_text(friction_text(LAW, 3.0, cycles=1))
-    rc, _, err = cli(capsys, "friction", named, "--holdout-bar", 3, "--out", out)
+    rc, _, err = cli("friction", named, "--holdout-bar", 3, "--out", out)
     assert_one_line_error(rc, err, str(named), "does not end in _<pressure>bar")
     assert not out.exists()
 
 
-def test_friction_run_without_motion_is_rejected(tmp_path, capsys):
+def test_friction_run_without_motion_is_rejected(tmp_path):
     files = []
     for b in (1, 3, 5):
         p = tmp_path / f"S_{b}bar.csv"
         p.write_text(friction_text(LAW, b, cycles=1, moving=b != 3))
         files.append(p)
     out = tmp_path / "out"
-    rc, _, err = cli(capsys, "friction", *files, "--holdout-bar", 5, "--out", out)
+    rc, _, err = cli("friction", *files, "--holdout-bar", 5, "--out", out)
     assert_one_line_error(rc, err, str(files[1]), "column 5 (position_mm)", "slides in during only 0.0%")
     assert not out.exists()
 
@@ -341,13 +344,13 @@ def _chamber_cases():
 
 
 @pytest.mark.parametrize(("case", "text", "fragments"), _chamber_cases(), ids=[c[0] for c in _chamber_cases()])
-def test_malformed_chamber_file_one_line_exit_2_nothing_written(tmp_path, capsys, case, text, fragments):
+def test_malformed_chamber_file_one_line_exit_2_nothing_written(tmp_path, case, text, fragments):
     good = tmp_path / "Aluminium.csv"
     good.write_text(chamber_text("linear", 1e-8, 7e5), newline="")
     bad = tmp_path / "Bad.csv"
     bad.write_text(text, newline="")
     out = tmp_path / "out"
-    rc, _, err = cli(capsys, "leakage", good, bad, "--out", out)
+    rc, _, err = cli("leakage", good, bad, "--out", out)
     assert_one_line_error(rc, err, str(bad), *fragments)
     assert not out.exists()
 
@@ -434,10 +437,10 @@ def test_polytropic_exponent_scales_the_coefficient():
         assert poly.fits[law].holdout_rms_pa == pytest.approx(iso.fits[law].holdout_rms_pa, rel=1e-3)
 
 
-def test_leakage_command_on_the_shipped_chambers(tmp_path, capsys):
+def test_leakage_command_on_the_shipped_chambers(tmp_path):
     need_data()
     out = tmp_path / "out"
-    rc, stdout, err = cli(capsys, "leakage", *CHAMBER_FILES, "--out", out, "--volume-cm3", 100)
+    rc, stdout, err = cli("leakage", *CHAMBER_FILES, "--out", out, "--volume-cm3", 100)
     assert rc == 0, err
     doc = json.loads((out / "leakage.json").read_text())
     assert doc["format"] == "lab-real-data-leakage/1" and doc["baseline"] == "Aluminium"
@@ -461,10 +464,10 @@ def test_leakage_command_on_the_shipped_chambers(tmp_path, capsys):
     assert page.count("<img") == 2 and "MODEL.md §7.6" in page
 
 
-def test_leakage_without_the_baseline_and_copied_names(tmp_path, capsys):
+def test_leakage_without_the_baseline_and_copied_names(tmp_path):
     need_data()
     out = tmp_path / "out"
-    rc, stdout, _ = cli(capsys, "leakage", CHAMBER_FILES[1], "--out", out)
+    rc, stdout, _ = cli("leakage", CHAMBER_FILES[1], "--out", out)
     assert rc == 0 and "no ratios" in stdout
     doc = json.loads((out / "leakage.json").read_text())
     assert doc["baseline"] is None
@@ -472,6 +475,6 @@ def test_leakage_without_the_baseline_and_copied_names(tmp_path, capsys):
     twin = tmp_path / "twin" / CHAMBER_FILES[1].name
     twin.parent.mkdir()
     shutil.copy(CHAMBER_FILES[1], twin)
-    rc, _, err = cli(capsys, "leakage", CHAMBER_FILES[1], twin, "--out", tmp_path / "out2")
+    rc, _, err = cli("leakage", CHAMBER_FILES[1], twin, "--out", tmp_path / "out2")
     assert_one_line_error(rc, err, "two chamber runs are named")
     assert not (tmp_path / "out2").exists()

@@ -339,7 +339,7 @@ def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: 
                 f"{r.run.path.name}: the friction band (push minus pull, halved) changes by {100 * drift:+.0f} % from the "
                 "first to the last fifth of the run: the seal is not stationary (running in, warming)"
             )
-    for name in (BASELINE, a.best.name):
+    for name in dict.fromkeys((BASELINE, a.best.name)):
         if fits[name].on_bound:
             notes.append(f"{name}: {', '.join(fits[name].on_bound)} ended on its search bound")
     return SealAnalysis(seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, tuple(notes))
