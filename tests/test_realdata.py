@@ -148,6 +148,8 @@ def test_time_with_thousands_separators():
         ("21 06 11 09 29 50 T3_25.7mm_X_1bar.csv", "21 06 11 09 29 50 T3_25.7mm_X", 1.0, 25.7),
         ("Circle_4bar.csv", "Circle", 4.0, None),
         ("Stadium_5b.csv", "Stadium", 5.0, None),
+        ("Kidney_2bar_tweederun.csv", "Kidney", 2.0, None),  # a second run at 2 bar
+        ("3_O-ring257_7bar.csv", "3_O-ring257", 7.0, None),  # repeatability runs
     ],
 )
 def test_friction_file_names(name, seal, bar, bore):

@@ -218,3 +218,20 @@ def test_missing_held_out_pressure_or_too_few_pressures(tmp_path, unknown_seal):
     rc, _, err = cli("friction", unknown_seal[0], unknown_seal[2], "--holdout-bar", 7, "--out", out)
     assert_one_line_error(rc, err, "seal 'PK'", "two or more pressures besides the held-out 7 bar")
     assert not out.exists()
+
+
+def test_seals_without_the_held_out_pressure_are_skipped_beside_others(tmp_path, unknown_seal):
+    """With several seals, one that cannot be held out at P is skipped with a note; a copy is noticed."""
+    extra = tmp_path / "Stadium_1bar.csv"
+    shutil.copy(DATA / "friction/NAP310_1bar.csv", extra)
+    out = tmp_path / "out"
+    rc, stdout, err = cli("friction", *unknown_seal, extra, "--holdout-bar", 7, "--out", out)
+    assert rc == 0, err
+    doc = json.loads((out / "friction.json").read_text())
+    assert set(doc["seals"]) == {"PK"} and set(doc["skipped"]) == {"Stadium"}
+    assert "note: skipped seal 'Stadium': no run at the held-out 7 bar" in stdout
+    rc, stdout, err = cli("friction", *unknown_seal, DATA / "friction/O-ring_1bar.csv", "--holdout-bar", 7, "--out", out)
+    assert rc == 0, err
+    copy = f"{DATA / 'friction/O-ring_1bar.csv'} has the same bytes as {unknown_seal[0]}"
+    assert f"note: {copy}" in stdout
+    assert json.loads((out / "friction.json").read_text())["notes"] == [f"{copy}: the same measurement under two names?"]

@@ -19,6 +19,7 @@ DIR cannot be written.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import sys
 from pathlib import Path
@@ -126,11 +127,28 @@ def _unique(paths: list[Path]) -> list[Path]:
     return out
 
 
+def _duplicates(paths: list[Path]) -> list[str]:
+    """Notes for files with the same bytes as an earlier one (upstream, Circle_1bar.csv is O-ring_1bar.csv)."""
+    seen: dict[str, Path] = {}
+    notes = []
+    for p in paths:
+        try:
+            digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        except OSError:
+            continue  # the reader reports it
+        if digest in seen:
+            notes.append(f"{p} has the same bytes as {seen[digest]}: the same measurement under two names?")
+        else:
+            seen[digest] = p
+    return notes
+
+
 def run_friction(args: argparse.Namespace) -> int:
     params = load_params()
     by_seal: dict[str, list] = {}
+    paths = _unique(args.files)
     try:
-        for path in _unique(args.files):
+        for path in paths:
             r = read_friction_run(path)
             rs = resample(r)
             by_seal.setdefault(r.seal, []).append(rs)
@@ -138,7 +156,8 @@ def run_friction(args: argparse.Namespace) -> int:
                 f"read {path}: seal {r.seal}, {r.nominal_bar:g} bar, {r.n_samples} rows -> {rs.n_samples} samples "
                 f"at {rs.dt_s * 1e3:g} ms in {len(rs.segments)} segment(s)"
             )
-        analyses = []
+        notes = _duplicates(paths)
+        analyses, skipped = [], {}
         for seal, runs in by_seal.items():
             if args.bore_mm is not None:
                 bore, source = args.bore_mm, "--bore-mm"
@@ -146,15 +165,27 @@ def run_friction(args: argparse.Namespace) -> int:
                 bore = bore_from_name(seal)
                 source = "SOURCE.md / the file name" if bore is not None else "unknown: the effective area alone is fitted"
             print(f"fitting {seal}: {len(ff.MODELS)} models, {len(runs)} runs, holding out {args.holdout_bar:g} bar ...")
-            analyses.append(ff.analyse_seal(seal, sorted(runs, key=lambda r: r.run.nominal_bar), args.holdout_bar, bore, source))
+            runs = sorted(runs, key=lambda r: r.run.nominal_bar)
+            try:
+                analyses.append(ff.analyse_seal(seal, runs, args.holdout_bar, bore, source))
+            except ff.SealSkipped as e:
+                skipped[seal] = str(e)
+        if not analyses:
+            raise next(ff.SealSkipped(m) for m in skipped.values())
     except RealDataError as e:
         return _error(e)
+    for why in skipped.values():
+        print(f"note: skipped {why}")
+    for n in notes:
+        print(f"note: {n}")
     for a in analyses:
         print(report.seal_summary(a))
         print("  held-out RMS [N]: " + ", ".join(f"{n} {a.fits[n].holdout_rms_n:.3f}" for n in a.ranking))
         for n in a.notes:
             print(f"  note: {n}")
     doc = report.friction_document(analyses, params)
+    doc["skipped"] = skipped
+    doc["notes"] = notes
     text = report.friction_html(analyses, doc)
     try:
         paths = report.write_outputs(args.out, {"friction.json": report.render_json(doc), "friction.html": text})

@@ -80,6 +80,10 @@ def model_effects(name: str) -> tuple[str, ...]:
     return parts[1:]
 
 
+class SealSkipped(RealDataError):
+    """A seal whose runs cannot give a held-out test (no run at that pressure, too few others)."""
+
+
 @dataclass(frozen=True)
 class SealLaw:
     """A fitted seal: the effective area and the parameters of :func:`stribeck_friction` (SI)."""
@@ -304,10 +308,10 @@ def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: 
     train = [r for r in runs if r.run.nominal_bar != holdout_bar]
     have = sorted({r.run.nominal_bar for r in runs})
     if not held:
-        raise RealDataError(f"seal {seal!r}: no run at the held-out {holdout_bar:g} bar (it has {_bars(have)} bar: {files})")
+        raise SealSkipped(f"seal {seal!r}: no run at the held-out {holdout_bar:g} bar (it has {_bars(have)} bar: {files})")
     train_bar = tuple(sorted({r.run.nominal_bar for r in train}))
     if len(train_bar) < 2:
-        raise RealDataError(
+        raise SealSkipped(
             f"seal {seal!r}: the fit needs runs at two or more pressures besides the held-out {holdout_bar:g} bar "
             f"(it has {_bars(have)} bar: {files})"
         )
@@ -339,9 +343,17 @@ def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: 
                 f"{r.run.path.name}: the friction band (push minus pull, halved) changes by {100 * drift:+.0f} % from the "
                 "first to the last fifth of the run: the seal is not stationary (running in, warming)"
             )
-    for name in dict.fromkeys((BASELINE, a.best.name)):
-        if fits[name].on_bound:
-            notes.append(f"{name}: {', '.join(fits[name].on_bound)} ended on its search bound")
+    shown = list(dict.fromkeys((BASELINE, a.best.name)))
+    smooth = [n for n in shown if "smoothing_m_s" in fits[n].on_bound]
+    if smooth:
+        notes.append(
+            f"the tanh smoothing v_eps ended on its bound ({1e3 * SMOOTHING_BOUNDS_M_S[1]:g} mm/s) in {' and '.join(smooth)}: "
+            "the measured reversals are smoother than a velocity law allows (pre-sliding over 0.2-0.4 mm, SOURCE.md; "
+            "MODEL.md §7.1's LuGre or Karnopp models would describe them)"
+        )
+    for n in shown:
+        if "stribeck_m_s" in fits[n].on_bound:
+            notes.append(f"{n}: the Stribeck speed v_s ended on its search bound {list(STRIBECK_BOUNDS_M_S)} m/s")
     return SealAnalysis(seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, tuple(notes))
 
 

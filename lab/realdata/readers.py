@@ -51,7 +51,7 @@ KNOWN_BORES_MM: dict[str, float] = {"O-ring": 25.0, "X-ring257": 25.7, "NAP310":
 
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _THOUSANDS_MS = re.compile(r"[0-9]{1,3}(?:\.[0-9]{3})+")
-_FRICTION_NAME = re.compile(r"(?P<seal>.+?)[_ -]+(?P<bar>[0-9]+(?:[.,][0-9]+)?) ?(?:bar|b)", re.IGNORECASE)
+_FRICTION_NAME = re.compile(r"(?P<seal>.+?)[_ -]+(?P<bar>[0-9]+(?:[.,][0-9]+)?) ?(?:bar|b)(?:[_ -](?P<tag>.+))?", re.IGNORECASE)
 _BORE_IN_NAME = re.compile(r"(?<![0-9.])(?P<mm>[0-9]+(?:\.[0-9]+)?) ?mm(?![a-z])", re.IGNORECASE)
 
 
@@ -148,7 +148,8 @@ def parse_friction_name(path: str | Path) -> tuple[str, float]:
     """``(seal, pressure_bar)`` of a friction file name ``<seal>_<p>bar.csv``; RealDataError otherwise.
 
     Any seal name is accepted (PK, KDN, NAPN, Kidney_lc, "T3_25mm_PK", ...); the pressure is the
-    regulator setting of the name, which groups the runs and picks the held-out one.
+    regulator setting of the name, which groups the runs and picks the held-out one. A tag after the
+    pressure (``Kidney_2bar_tweederun.csv``, a second run) is allowed: that run joins its seal's others.
     """
     stem = Path(path).stem
     m = _FRICTION_NAME.fullmatch(stem.strip())

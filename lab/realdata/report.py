@@ -245,6 +245,12 @@ def _range(r: tuple[float, float], scale: float = 1.0, fmt: str = "{:g}") -> str
     return f"{fmt.format(r[0] * scale)}–{fmt.format(r[1] * scale)}"
 
 
+def _run_notes(doc: dict) -> str:
+    e = html.escape
+    items = [f"skipped {why}" for why in doc.get("skipped", {}).values()] + list(doc.get("notes", []))
+    return f"<h2>Other notes</h2><ul>{''.join(f'<li>{e(n)}</li>' for n in items)}</ul>" if items else ""
+
+
 def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
     e = html.escape
     R = ff.MODEL_RANGES
@@ -321,6 +327,7 @@ models are ranked by the RMS error of that prediction. Velocity: {e(method["velo
 {method["velocity"]["window_samples"]} samples after {e(method["velocity"]["resampling"])}
 ({e(method["velocity"]["gap"])}).</p>
 {"".join(parts)}
+{_run_notes(doc)}
 {_figs(friction_figures(analyses))}
 </body></html>
 """
