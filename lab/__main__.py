@@ -11,6 +11,7 @@ from pathlib import Path
 from lab import identify, reproduce
 from lab.errors import LabError
 from lab.params import load_params
+from lab.realdata import command as realdata_command
 from lab.sim.catalog import EXPERIMENTS, settings_fields
 from lab.sim.effects import EFFECTS, parse_effect
 from lab.sim.experiments import PLANTS, TORQUE_CONTROLLERS, PlantSettings
@@ -130,6 +131,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     identify.add_arguments(idv)
     idv.set_defaults(handler=identify.run)
+    real = sub.add_parser(
+        "real-data",
+        help="fit the lab's friction and leak laws to measured cylinders (../shared/data/evazillen)",
+        description="Seal friction (friction FILE... --holdout-bar P --out DIR) and chamber leakage (leakage FILE... --out DIR) "
+        "identified on measured, single-acting cylinders with the plant's own laws.",
+    )
+    realdata_command.add_arguments(real)
+    real.set_defaults(handler=realdata_command.run)
     return parser
 
 
