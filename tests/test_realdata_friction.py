@@ -85,6 +85,7 @@ def test_scaled_to_the_arm_through_the_plants_friction():
     for j, r in enumerate(radii):
         tau = eff.joint_torque_nm(j, 0.01 / r, r * a_arm * 7e5)
         assert s["sliding_at_bar"]["7"]["torque_nm"][j] == pytest.approx(tau)
+        assert s["sliding_at_bar"]["7"]["force_n"] == pytest.approx(tau / r, rel=1e-9 if j < 2 else 0.05)
         # r x the piston law at 10 mm/s and 7 bar across the arm's piston
         f = stribeck_friction(0.01, 5 * k, 6 * k, 6e-3, 100 * k, 1e-3 * r / max(radii), 0.02 / k, a_arm * 7e5)
         assert tau == pytest.approx(r * f, rel=1e-9)

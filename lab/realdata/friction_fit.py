@@ -412,7 +412,7 @@ def scaled_to_arm(law: SealLaw, bore_m: float, pressures_bar, params: RobotParam
         dp = bar * 1e5
         torques = [effect.joint_torque_nm(j, REPORT_SPEED_M_S / radii[j], radii[j] * area_arm * dp) for j in range(len(radii))]
         sliding[f"{bar:g}"] = {
-            "force_n": scaled["coulomb_n"] + scaled["load_coeff"] * area_arm * dp,
+            "force_n": torques[0] / radii[0],  # the piston's friction at that speed and pressure difference
             "torque_nm": torques,
         }
     return {
