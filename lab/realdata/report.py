@@ -245,6 +245,12 @@ def _range(r: tuple[float, float], scale: float = 1.0, fmt: str = "{:g}") -> str
     return f"{fmt.format(r[0] * scale)}–{fmt.format(r[1] * scale)}"
 
 
+def _vs(fit: ff.ModelFit) -> str:
+    """v_s in mm/s where the model has a Stribeck term that is not zero."""
+    law = fit.law
+    return f"{law.stribeck_m_s * 1e3:.2f}" if "stribeck" in fit.effects and law.static_n > law.coulomb_n else "–"
+
+
 def _run_notes(doc: dict) -> str:
     e = html.escape
     items = [f"skipped {why}" for why in doc.get("skipped", {}).values()] + list(doc.get("notes", []))
@@ -261,7 +267,7 @@ def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
             f"<tr{' class=best' if n == a.best.name else ''}><td>{k + 1}</td><td>{e(n)}</td><td>{e(MODEL_WORDS.get(n, n))}</td>"
             f"<td class=num>{a.fits[n].holdout_rms_n:.3f}</td><td class=num>{a.fits[n].train_rms_n:.3f}</td>"
             f"<td class=num>{a.fits[n].law.area_m2 * 1e6:.2f}</td><td class=num>{a.fits[n].law.coulomb_n:.2f}</td>"
-            f"<td class=num>{a.fits[n].law.static_n:.2f}</td><td class=num>{a.fits[n].law.stribeck_m_s * 1e3:.2f}</td>"
+            f"<td class=num>{a.fits[n].law.static_n:.2f}</td><td class=num>{_vs(a.fits[n])}</td>"
             f"<td class=num>{a.fits[n].law.viscous_n_s_m:.1f}</td><td class=num>{a.fits[n].law.load_coeff:.4f}</td>"
             f"<td class=num>{a.fits[n].law.smoothing_m_s * 1e3:.2f}</td></tr>"
             for k, n in enumerate(a.ranking)
@@ -280,7 +286,7 @@ def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
             for bar, v in s["sliding_at_bar"].items()
         )
         tau = s["tau_c_nm"]
-        vs_note = "" if "stribeck" in a.best.effects else " (not in the model)"
+        vs_note = "" if _vs(a.best) != "–" else " (not in the model)"
         area = d["area"]
         ratio = (
             "" if area["ratio"] is None else f" ({100 * (area['ratio'] - 1):+.1f} % against the nominal {a.bore_mm:g} mm bore)"
@@ -306,7 +312,7 @@ def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
 <table><tr><th>quantity</th><th>this seal, scaled</th><th>MODEL.md §7.1</th></tr>
 <tr><td>F<sub>C</sub> [N]</td><td class=num>{pc["coulomb_n"]:.2f}</td><td>{_range(R["coulomb_n"])}</td></tr>
 <tr><td>F<sub>S</sub> [N]</td><td class=num>{pc["static_n"]:.2f}</td><td>{_range(R["static_n"])}</td></tr>
-<tr><td>v<sub>s</sub> [mm/s]</td><td class=num>{1e3 * pc["stribeck_m_s"]:.2f}{vs_note}</td>
+<tr><td>v<sub>s</sub> [mm/s]</td><td class=num>{_vs(a.best)}{vs_note}</td>
 <td>{_range(R["stribeck_m_s"], 1e3)}</td></tr>
 <tr><td>b [N·s/m]</td><td class=num>{pc["viscous_n_s_m"]:.1f}</td><td>{_range(R["viscous_n_s_m"])}</td></tr>
 <tr><td>μ<sub>L</sub> (on |A ΔP|)</td><td class=num>{pc["load_coeff"]:.4f}</td><td>{_range(R["load_coeff"])}</td></tr>
