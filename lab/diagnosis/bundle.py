@@ -1,14 +1,17 @@
-"""The runs of one diagnosis, their levels, and the gap metric.
+"""The runs of one diagnosis, their levels, the gap metric and the noise algebra.
 
-**Metric** ("normalised RMS prediction error beyond noise", one for every level): on held-out
-data, the mean square of a level's prediction errors minus the mean square that the
+**Metric** ("normalised RMS prediction error beyond sensor noise", one for every level): on
+held-out data, the mean square of a level's prediction errors minus the mean square the
 transducers' noise alone puts there, square-rooted and divided by the level's scale:
 
     gap_L = sqrt(max(0, mean(e^2) - mean(noise^2))) / scale_L
 
-- chamber (valve flow + chamber): e is the H-step pressure prediction error of
-  :mod:`lab.diagnosis.chamber`; scale: RMS deviation of the chamber pressures about each
-  run's mean. ``valve_flow`` takes the windows whose valve passes flow (mean |i| >= 0.5 mA),
+- chamber (valve flow + chamber): e are the window errors of :mod:`lab.diagnosis.chamber`.
+  The noise is measured on the very samples compared: the error of a start estimate at its
+  own sample, (P - P^)(t), holds the same transducer noise as every window's error at t, so
+  its square is subtracted sample by sample (plus the small, computed, difference in the
+  start estimates' noise). Scale: the RMS deviation of the chamber pressures about each run's
+  mean. ``valve_flow`` takes the windows whose valve passes flow (mean |i| >= 0.5 mA),
   ``chamber`` the others;
 - rigid_body: e the torque error of :mod:`lab.diagnosis.rigid`; scale: RMS pressure torque;
 - tip_force: e = J^-T (torque error) on samples in contact; scale: RMS measured tip force.
@@ -19,6 +22,8 @@ and rigid-body gaps.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from lab.diagnosis.chamber import ChamberBatch, ChamberLevel
@@ -28,7 +33,16 @@ from lab.model.arm import ArmModel
 from lab.params import RobotParams
 
 CHAMBER_JOINT = np.array([0, 1, 2, 0, 1, 2])  #: joint index of each chamber column
-SENSITIVITY_PA = 1000.0  #: anchor perturbation for the sensitivity of the window ends [Pa]
+SENSITIVITY_PA = 1000.0  #: start perturbation for the sensitivity of the windows [Pa]
+
+
+@dataclass
+class ChamberResult:
+    """What a model's window errors leave for the metric and the test, per run."""
+
+    sse: list[np.ndarray]  #: (n_w, 6) sum of squared errors of each window
+    end: list[np.ndarray]  #: (n_w, 6) error at each window's last sample (plots)
+    weights: list[np.ndarray] | None = None  #: (n, 6) noise weights of <n, e_nominal - e> on held-out windows
 
 
 class Bundle:
@@ -50,18 +64,18 @@ class Bundle:
         for n, c in enumerate(self.chambers):
             groups.setdefault((round(c.dt, 12), c.n_h), []).append(n)
         self.batches = [(ChamberBatch([self.chambers[n] for n in idx]), idx) for idx in groups.values()]
-        self.nominal_chamber = self.chamber_errors([{} for _ in runs])
+        self.nominal_errors = self.chamber_errors([{} for _ in runs])
+        self.nominal = ChamberResult([np.sum(e * e, axis=2) for e in self.nominal_errors], [e[:, :, -1] for e in self.nominal_errors])
         self.nominal_rigid = [g.err for g in self.rigids]
-        # sensitivity of each window's end to its start, and the noise floor of each window
+        # sensitivity of the windows to their start value, the noise correction of each window
         shifted = self.chamber_errors([{} for _ in runs], p0=[c.p_anchor[c.starts] + SENSITIVITY_PA for c in self.chambers])
-        self.phi = []
-        self.floor = []
-        for c, e, e1 in zip(self.chambers, self.nominal_chamber, shifted):
-            phi = (e1 - e) / -SENSITIVITY_PA
-            b2 = float(np.dot(c.end_kernel[1], c.end_kernel[1]))
-            a2 = float(np.dot(c.anchor_kernel[1], c.anchor_kernel[1]))
-            self.phi.append(phi)
-            self.floor.append(c.run.pressure_noise_pa**2 * (b2 + a2 * phi**2))
+        self.phi = [(e - e1) / SENSITIVITY_PA for e, e1 in zip(self.nominal_errors, shifted)]
+        self.correction = []  #: (n_w, 6) expected noise of the window errors beyond the reference's
+        self.floor = []  #: (n_w, 6) expected noise sum of squares of each window
+        for c, phi in zip(self.chambers, self.phi):
+            var_a = c.sigma**2 * c.anchor_gain
+            self.correction.append(np.sum(phi * phi - 1.0, axis=2) * var_a)
+            self.floor.append(c.n_h * c.sigma**2 + np.sum(phi * phi, axis=2) * var_a)
         dev = np.concatenate([(c.p_est - c.p_est.mean(axis=0)).ravel() for c in self.chambers])
         self.chamber_scale = float(np.sqrt(np.mean(dev**2))) or 1.0
         taus = [g.tau[g.valid][:, g.free].ravel() for g in self.rigids if g.usable]
@@ -69,16 +83,37 @@ class Bundle:
         forces = [g.f[g.in_contact & g.valid].ravel() for g in self.rigids if g.f is not None and g.in_contact.any()]
         self.tip_scale = float(np.sqrt(np.mean(np.concatenate(forces) ** 2))) if forces else 1.0
 
+    # ------------------------------------------------------------------ simulation
     def chamber_errors(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
-        """Every run's window errors (n_w, 6) for the per-run simulator inputs (``i_v``, ``ps``,
-        ``u_extra``; see :meth:`ChamberLevel.simulate`), all runs simulated together."""
+        """Every run's window errors (n_w, 6, n_h) for the per-run simulator inputs (``i_v``,
+        ``ps``, ``u_extra``; see :meth:`ChamberLevel.simulate`), all runs simulated together."""
         out: list = [None] * len(self.runs)
         for batch, idx in self.batches:
-            ends = batch.simulate([inputs[n] for n in idx], None if p0 is None else [p0[n] for n in idx])
-            for n, p_end in zip(idx, ends):
-                out[n] = self.chambers[n].errors(p_end)
+            sims = batch.simulate([inputs[n] for n in idx], None if p0 is None else [p0[n] for n in idx])
+            for n, p_sim in zip(idx, sims):
+                out[n] = self.chambers[n].errors(p_sim)
         return out
 
+    def chamber_sse(self, inputs: list[dict]) -> list[np.ndarray]:
+        return [np.sum(e * e, axis=2) for e in self.chamber_errors(inputs)]
+
+    def chamber_result(self, inputs: list[dict]) -> ChamberResult:
+        """The sums of squares, end errors and test weights of one model's windows."""
+        errors = self.chamber_errors(inputs)
+        weights = []
+        for c, e0, e1, phi in zip(self.chambers, self.nominal_errors, errors, self.phi):
+            delta = np.where(c.held[:, None, None], e0 - e1, 0.0)
+            w = np.zeros((c.n, 6))
+            for m in range(c.n_h):
+                w[c.starts + 1 + m] += delta[:, :, m]  # each sample's own noise (starts unique per step)
+            anchor = np.sum(phi * delta, axis=2)  # the start estimates' noise, through the windows
+            offsets, kern = c.kernel
+            for off, a in zip(offsets, kern):
+                np.add.at(w, c.starts + off, -a * anchor)
+            weights.append(w)
+        return ChamberResult([np.sum(e * e, axis=2) for e in errors], [e[:, :, -1] for e in errors], weights)
+
+    # ------------------------------------------------------------------ metric
     @property
     def has_rigid(self) -> bool:
         return any(g.usable for g in self.rigids)
@@ -87,37 +122,35 @@ class Bundle:
     def has_tip(self) -> bool:
         return any(g.f is not None and g.in_contact.any() and len(g.free) == 3 for g in self.rigids)
 
-    # ------------------------------------------------------------------ metric
     @staticmethod
-    def _gap(num: float, den: float, count: int, scale: float, signed: bool) -> float:
-        excess = (num - den) / count / scale**2
-        return excess if signed else float(np.sqrt(max(excess, 0.0)))
+    def _gap(excess: float, count: float, scale: float, signed: bool) -> float:
+        value = excess / count / scale**2
+        return value if signed else float(np.sqrt(max(value, 0.0)))
 
     def chamber_gap(
-        self, errors: list[np.ndarray], joints=(0, 1, 2), part: str = "held", subset: str = "all", signed: bool = False
+        self, sse: list[np.ndarray], joints=(0, 1, 2), part: str = "held", subset: str = "all", signed: bool = False
     ) -> float | None:
         """Gap of the chamber level over ``joints`` (0-based); ``subset`` "open" / "closed"
         takes the windows whose valve passes flow / is at null. ``signed``: the excess mean
         square itself (squared-gap units, negative below the noise), for ranking."""
-        num = den = 0.0
+        excess = 0.0
         count = 0
         cols = np.isin(CHAMBER_JOINT, joints)
-        for c, e, fl in zip(self.chambers, errors, self.floor):
+        for c, s, corr in zip(self.chambers, sse, self.correction):
             rows = c.held if part == "held" else c.fit
             mask = rows[:, None] & cols[None, :]
             if subset == "open":
                 mask &= c.open
             elif subset == "closed":
                 mask &= ~c.open
-            num += float(np.sum(e[mask] ** 2))
-            den += float(np.sum(fl[mask]))
-            count += int(mask.sum())
+            excess += float(np.sum(s[mask] - c.ref_sse[mask] - corr[mask]))
+            count += int(mask.sum()) * c.n_h
         if count == 0:
             return None
-        return self._gap(num, den, count, self.chamber_scale, signed)
+        return self._gap(excess, count, self.chamber_scale, signed)
 
     def rigid_gap(self, errors: list[np.ndarray], joints=(0, 1, 2), part: str = "held", signed: bool = False) -> float | None:
-        num = den = 0.0
+        excess = 0.0
         count = 0
         for g, e in zip(self.rigids, errors):
             if not g.usable:
@@ -127,12 +160,11 @@ class Bundle:
                 if j not in g.free:
                     continue
                 x = e[rows, j]
-                num += float(np.sum(x**2))
-                den += float(g.noise_ms()[j]) * len(x)
+                excess += float(np.sum(x**2)) - float(g.noise_ms()[j]) * len(x)
                 count += len(x)
         if count == 0:
             return None
-        return self._gap(num, den, count, self.rigid_scale, signed)
+        return self._gap(excess, count, self.rigid_scale, signed)
 
     def tip_gap(self, errors: list[np.ndarray], part: str = "held") -> float | None:
         num = 0.0
@@ -148,18 +180,19 @@ class Bundle:
             return None
         return float(np.sqrt(num / count)) / self.tip_scale
 
-    def gaps(self, chamber_errors: list[np.ndarray], rigid_errors: list[np.ndarray]) -> dict:
-        """The gap dictionary of diagnosis.json (total, by subsystem, by joint) on held-out data."""
+    def gaps(self, chamber_sse: list[np.ndarray], rigid_errors: list[np.ndarray]) -> dict:
+        """The gap dictionary of diagnosis.json (total, by subsystem, by joint) on held-out data,
+        plus ``excess``: the signed sum of the levels' excess mean squares, for ranking."""
         sub = {
-            "valve_flow": self.chamber_gap(chamber_errors, subset="open"),
-            "chamber": self.chamber_gap(chamber_errors, subset="closed"),
+            "valve_flow": self.chamber_gap(chamber_sse, subset="open"),
+            "chamber": self.chamber_gap(chamber_sse, subset="closed"),
             "rigid_body": self.rigid_gap(rigid_errors) if self.has_rigid else None,
             "tip_force": self.tip_gap(rigid_errors) if self.has_tip else None,
         }
-        whole = self.chamber_gap(chamber_errors)
+        whole = self.chamber_gap(chamber_sse)
         parts = [whole, sub["rigid_body"], sub["tip_force"]]
         total = float(np.sqrt(sum(x * x for x in parts if x is not None)))
-        raw = [self.chamber_gap(chamber_errors, signed=True)]
+        raw = [self.chamber_gap(chamber_sse, signed=True)]
         if self.has_rigid:
             raw.append(self.rigid_gap(rigid_errors, signed=True))
         excess = float(sum(x for x in raw if x is not None))
@@ -167,28 +200,18 @@ class Bundle:
             excess += sub["tip_force"] ** 2
         by_joint = {}
         for j in range(3):
-            ch = self.chamber_gap(chamber_errors, joints=(j,))
+            ch = self.chamber_gap(chamber_sse, joints=(j,))
             rb = self.rigid_gap(rigid_errors, joints=(j,)) if self.has_rigid else None
             vals = [x for x in (ch, rb) if x is not None]
             by_joint[str(j + 1)] = float(np.sqrt(sum(x * x for x in vals))) if vals else None
         return {"total": total, "by_subsystem": sub, "by_joint": by_joint, "chamber_all": whole, "excess": excess}
 
     # ------------------------------------------------------------------ the noise algebra
-    def chamber_noise_var(self, deltas: list[np.ndarray], cols: np.ndarray, part: str = "held") -> float:
-        """Variance of sum n * delta over the ``part`` windows and chamber columns ``cols``
-        (bool (6,)), n the window errors' transducer noise [Pa^4]."""
+    def chamber_noise_var(self, weights: list[np.ndarray], cols: np.ndarray) -> float:
+        """Variance of sum n * (e_nominal - e) over the held-out windows and chamber columns
+        ``cols`` (bool (6,)), n the transducers' noise [Pa^4]."""
         total = 0.0
-        for c, d, phi in zip(self.chambers, deltas, self.phi):
-            rows = c.held if part == "held" else c.fit
-            sigma = c.run.pressure_noise_pa
-            (ao, aw), (eo, ew) = c.anchor_kernel, c.end_kernel
+        for c, w in zip(self.chambers, weights):
             for col in np.nonzero(cols)[0]:
-                w = np.where(rows, d[:, col], 0.0)
-                if not np.any(w):
-                    continue
-                weight = np.zeros(c.n)  # the weight of each sample's noise in sum n * delta
-                ends = c.starts + c.n_h
-                np.add.at(weight, (ends[:, None] + eo[None, :]).ravel(), (w[:, None] * ew[None, :]).ravel())
-                np.add.at(weight, (c.starts[:, None] + ao[None, :]).ravel(), (-phi[:, col] * w)[:, None].dot(aw[None, :]).ravel())
-                total += sigma[col] ** 2 * float(np.dot(weight, weight))
+                total += float(c.sigma[col] ** 2 * np.dot(w[:, col], w[:, col]))
         return total

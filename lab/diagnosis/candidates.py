@@ -32,7 +32,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from lab.diagnosis import transforms
-from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
+from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle, ChamberResult
 
 VALVE_GRID_HZ = (6.0, 10.0, 15.0, 22.0, 33.0, 50.0, 75.0, 110.0, 170.0, 260.0)
 DELAY_GRID_S = (0.0005, 0.001, 0.0015, 0.0025, 0.004, 0.006, 0.009, 0.014, 0.02, 0.03)
@@ -52,23 +52,24 @@ class Candidate:
     level: str  #: "chamber" or "rigid"
     per_joint: bool
     params: dict[int, dict]
-    chamber_errors: list[np.ndarray] | None = None
+    chamber: ChamberResult | None = None
     rigid_errors: list[np.ndarray] | None = None
     curve: dict = field(default_factory=dict)  #: for the report: parameter grid and fit cost per joint
+    inputs: object = None  #: chamber candidates: (run index, level) -> the simulator inputs of the fit
 
 
 # --------------------------------------------------------------------------- chamber
 
 
-def _chamber_errors(bundle: Bundle, inputs) -> list[np.ndarray]:
-    return bundle.chamber_errors([inputs(n, c) for n, c in enumerate(bundle.chambers)])
+def _chamber_sse(bundle: Bundle, inputs) -> list[np.ndarray]:
+    return bundle.chamber_sse([inputs(n, c) for n, c in enumerate(bundle.chambers)])
 
 
-def _fit_cost(bundle: Bundle, errors: list[np.ndarray]) -> np.ndarray:
+def _fit_cost(bundle: Bundle, sse: list[np.ndarray]) -> np.ndarray:
     """(3,) sum of squared fit-part errors of each joint's two chambers (scaled)."""
     out = np.zeros(3)
-    for c, e in zip(bundle.chambers, errors):
-        sq = np.sum(e[c.fit] ** 2, axis=0)
+    for c, e in zip(bundle.chambers, sse):
+        sq = np.sum(e[c.fit], axis=0)
         out += sq[:3] + sq[3:]
     return out / bundle.chamber_scale**2
 
@@ -78,8 +79,8 @@ def _grid_search(bundle: Bundle, name: str, grid, inputs, log: bool = True) -> t
     neighbours (in log of the parameter). Returns (best parameter per joint, its fit cost,
     the report curve). A joint whose best cost is not below the nominal one gets nan."""
     grid = np.asarray(grid, dtype=float)
-    nominal = _fit_cost(bundle, bundle.nominal_chamber)
-    costs = np.array([_fit_cost(bundle, _chamber_errors(bundle, lambda n, c, g=g: inputs(n, c, np.full(3, g)))) for g in grid])
+    nominal = _fit_cost(bundle, bundle.nominal.sse)
+    costs = np.array([_fit_cost(bundle, _chamber_sse(bundle, lambda n, c, g=g: inputs(n, c, np.full(3, g)))) for g in grid])
     x = np.log(grid) if log else grid
     best = np.argmin(costs, axis=0)
     theta = grid[best].copy()
@@ -92,7 +93,7 @@ def _grid_search(bundle: Bundle, name: str, grid, inputs, log: bool = True) -> t
                 step = 0.5 * (y0 - y2) / den
                 xb = x[b] + step * (x[b + 1] - x[b])
                 theta[j] = float(np.exp(xb) if log else xb)
-    refined = _fit_cost(bundle, _chamber_errors(bundle, lambda n, c: inputs(n, c, theta)))
+    refined = _fit_cost(bundle, _chamber_sse(bundle, lambda n, c: inputs(n, c, theta)))
     coarse = costs[best, np.arange(3)]
     use_refined = refined <= coarse
     theta = np.where(use_refined, theta, grid[best])
@@ -102,9 +103,19 @@ def _grid_search(bundle: Bundle, name: str, grid, inputs, log: bool = True) -> t
     return theta, cost, curve
 
 
-def _final(bundle: Bundle, theta: np.ndarray, inputs, neutral: float) -> list[np.ndarray]:
+def _final(bundle: Bundle, theta: np.ndarray, inputs, neutral: float):
+    """(ChamberResult, inputs of the fitted model) with ``neutral`` where a joint has no fit."""
     values = np.where(np.isnan(theta), neutral, theta)
-    return _chamber_errors(bundle, lambda n, c: inputs(n, c, values))
+
+    def fitted(n, c):
+        return inputs(n, c, values)
+
+    return bundle.chamber_result([fitted(n, c) for n, c in enumerate(bundle.chambers)]), fitted
+
+
+def _done(bundle: Bundle, theta, inputs, neutral) -> dict:
+    result, fitted = _final(bundle, theta, inputs, neutral)
+    return {"chamber": result, "inputs": fitted}
 
 
 def valve_dynamics(bundle: Bundle) -> Candidate:
@@ -113,7 +124,7 @@ def valve_dynamics(bundle: Bundle) -> Candidate:
 
     theta, _, curve = _grid_search(bundle, "bandwidth_hz", VALVE_GRID_HZ, inputs)
     params = {j: {"bandwidth_hz": float(theta[j])} for j in range(3) if np.isfinite(theta[j])}
-    return Candidate("valve_dynamics", "chamber", True, params, _final(bundle, theta, inputs, np.inf), curve=curve)
+    return Candidate("valve_dynamics", "chamber", True, params, **_done(bundle, theta, inputs, np.inf), curve=curve)
 
 
 def delay(bundle: Bundle) -> Candidate:
@@ -122,7 +133,7 @@ def delay(bundle: Bundle) -> Candidate:
 
     theta, _, curve = _grid_search(bundle, "delay_s", DELAY_GRID_S, inputs)
     params = {j: {"delay_s": float(theta[j])} for j in range(3) if np.isfinite(theta[j])}
-    return Candidate("delay", "chamber", True, params, _final(bundle, theta, inputs, 0.0), curve=curve)
+    return Candidate("delay", "chamber", True, params, **_done(bundle, theta, inputs, 0.0), curve=curve)
 
 
 def flow_saturation(bundle: Bundle) -> Candidate:
@@ -133,7 +144,7 @@ def flow_saturation(bundle: Bundle) -> Candidate:
     peak = np.max([np.max(np.abs(c.i), axis=0) for c in bundle.chambers], axis=0)
     theta = np.where(theta < peak, theta, np.nan)  # a limit the current never reached is no effect
     params = {j: {"i_sat_ma": float(theta[j])} for j in range(3) if np.isfinite(theta[j])}
-    return Candidate("flow_saturation", "chamber", True, params, _final(bundle, theta, inputs, 1e9), curve=curve)
+    return Candidate("flow_saturation", "chamber", True, params, **_done(bundle, theta, inputs, 1e9), curve=curve)
 
 
 def heat_transfer(bundle: Bundle) -> Candidate:
@@ -162,7 +173,7 @@ def heat_transfer(bundle: Bundle) -> Candidate:
 
     theta, _, curve = _grid_search(bundle, "film_w_m2_k", FILM_GRID, inputs)
     params = {j: {"film_w_m2_k": float(theta[j])} for j in range(3) if np.isfinite(theta[j])}
-    return Candidate("heat_transfer", "chamber", True, params, _final(bundle, theta, inputs, np.nan), curve=curve)
+    return Candidate("heat_transfer", "chamber", True, params, **_done(bundle, theta, inputs, np.nan), curve=curve)
 
 
 def _leak_flows(c, cross, atm) -> np.ndarray:
@@ -179,34 +190,42 @@ def leakage(bundle: Bundle) -> Candidate:
     reg = []
     for kind in ("cross", "atm"):
         cr, at = (ones, zeros) if kind == "cross" else (zeros, ones)
-        errs = _chamber_errors(bundle, lambda n, c, cr=cr, at=at: {"u_extra": _leak_flows(c, cr, at)})
-        reg.append([(e0 - e1) / LEAK_REF for e0, e1 in zip(bundle.nominal_chamber, errs)])
+        errs = bundle.chamber_errors([{"u_extra": _leak_flows(c, cr, at)} for c in bundle.chambers])
+        reg.append([(e0 - e1) / LEAK_REF for e0, e1 in zip(bundle.nominal_errors, errs)])
     coef = np.zeros((3, 2))
     for j in range(3):
         cols = CHAMBER_JOINT == j
         x_rows, y_rows = [], []
         for n, c in enumerate(bundle.chambers):
-            y_rows.append(bundle.nominal_chamber[n][c.fit][:, cols].ravel())
+            y_rows.append(bundle.nominal_errors[n][c.fit][:, cols].ravel())
             x_rows.append(np.column_stack([reg[k][n][c.fit][:, cols].ravel() for k in range(2)]))
         x, y = np.vstack(x_rows), np.concatenate(y_rows)
         if len(y) and np.any(x):
             scale = np.maximum(np.sqrt(np.mean(x**2, axis=0)), 1e-30)
             sol, _ = nnls(x / scale, y)
             coef[j] = sol / scale
-    errors = _chamber_errors(bundle, lambda n, c: {"u_extra": _leak_flows(c, coef[:, 0], coef[:, 1])})
+
+    def fitted(n, c):
+        return {"u_extra": _leak_flows(c, coef[:, 0], coef[:, 1])}
+
+    result = bundle.chamber_result([fitted(n, c) for n, c in enumerate(bundle.chambers)])
     params = {
         j: {"cross_coeff_kg_s_pa": float(coef[j, 0]), "atm_coeff_kg_s_pa": float(coef[j, 1])} for j in range(3) if coef[j].any()
     }
-    return Candidate("leakage", "chamber", True, params, errors)
+    return Candidate("leakage", "chamber", True, params, chamber=result, inputs=fitted)
 
 
 def supply_pressure_drop(bundle: Bundle) -> Candidate:
     measured = [c.ps_meas for c in bundle.chambers]
     if all(m is not None for m in measured):
-        errors = _chamber_errors(bundle, lambda n, c: {"ps": measured[n]})
+
+        def fitted(n, c):
+            return {"ps": measured[n]}
+
+        result = bundle.chamber_result([fitted(n, c) for n, c in enumerate(bundle.chambers)])
         drops = np.concatenate([c.ps_nom - m for c, m in zip(bundle.chambers, measured)])
         params = {-1: {"source": "measured ps", "mean_drop_pa": float(np.mean(drops)), "max_drop_pa": float(np.max(drops))}}
-        return Candidate("supply_pressure_drop", "chamber", False, params, errors)
+        return Candidate("supply_pressure_drop", "chamber", False, params, chamber=result, inputs=fitted)
     air = bundle.params.air
     rt = air.r_gas_j_per_kg_k * air.t_supply_k
     paths = []
@@ -220,16 +239,20 @@ def supply_pressure_drop(bundle: Bundle) -> Candidate:
             )
         )
 
-    def errors_for(k: int) -> list[np.ndarray]:
-        return _chamber_errors(bundle, lambda n, c: {"ps": measured[n] if paths[n] is None else paths[n][:, k]})
+    def inputs_for(k: int):
+        def fitted(n, c):
+            return {"ps": measured[n] if paths[n] is None else paths[n][:, k]}
 
-    all_errors = [errors_for(k) for k in range(len(CONDUCTANCE_GRID))]
-    costs = np.array([_fit_cost(bundle, e).sum() for e in all_errors])
+        return fitted
+
+    costs = np.array([_fit_cost(bundle, _chamber_sse(bundle, inputs_for(k))).sum() for k in range(len(CONDUCTANCE_GRID))])
     best = int(np.argmin(costs))
     g = CONDUCTANCE_GRID[best]
+    fitted = inputs_for(best)
+    result = bundle.chamber_result([fitted(n, c) for n, c in enumerate(bundle.chambers)])
     params = {-1: {"source": "fitted supply volume", "volume_m3": 1.0e-3, "conductance_kg_s_pa": g}}
     curve = {"param": "conductance_kg_s_pa", "grid": list(CONDUCTANCE_GRID), "cost": [costs.tolist()] * 3}
-    return Candidate("supply_pressure_drop", "chamber", False, params, all_errors[best], curve=curve)
+    return Candidate("supply_pressure_drop", "chamber", False, params, chamber=result, curve=curve, inputs=fitted)
 
 
 # --------------------------------------------------------------------------- rigid body

@@ -1,64 +1,53 @@
 """The chamber level: valve flow into the chambers and their pressure dynamics, (6)-(7), (15)-(16).
 
-The prediction is an *H-step simulation* on measured signals: from a window's start t0 the
-six chamber pressures are integrated over the horizon H with the nominal model (or a
-candidate's), driven by the logged currents (held over each row, as LOG_FORMAT.md says), the
-volumes and volume rates from the encoder angles, and the supply pressure the model assumes.
-Its error is the measured pressure at t0 + H minus the simulated one:
+The prediction is a *multi-step simulation* on measured signals. From the start t0 of each
+window the six chamber pressures are integrated over the horizon H with the nominal model (or
+a candidate's), driven by the logged currents (held over each row, as LOG_FORMAT.md says), the
+volumes and volume rates from the encoder angles and the supply pressure the model assumes;
+the error is the measured pressure minus the simulated one at every sample of the window:
 
-    e_w = P(t0 + H) - P_sim(t0 + H; P(t0))                                   [Pa]
+    e_w(t) = P(t) - P_sim(t; P^(t0)),   t0 < t <= t0 + H                     [Pa]
 
-The pressure at t0 is a central cubic least-squares estimate over 50 ms (about 0.3 sigma of
-noise); the one at t0 + H a cubic fitted to the 50 ms *from* t0 + H on (about 0.7 sigma). The
-end estimate must not use samples inside the window: a feedback controller computed the
-window's currents from those very samples, so their noise would correlate with any change a
-candidate makes to the prediction (a delay, say, then "explains" noise on clean data). Unlike
-a one-step prediction with a differentiated pressure, the simulation never feeds the measured
-(noisy) pressure back into the flow law, so its only noise is that of the two end points;
-slow effects (a leak, a heat flow) accumulate over H, fast ones (a valve lag) leave their
-mark as the lagged part of the flow.
+The start value P^(t0) is estimated from the samples strictly *before* t0: a line fitted to the
+last :data:`ANCHOR_WINDOW_S` of the pressure minus the nominal model's integral of its own rate
+(that integral takes out the kinks the flow makes at every change of current, so that a line
+fits what is left), extrapolated to t0. Nothing of a window's own samples enters its start
+value and the simulation never feeds a measured pressure back into the flow law: the noise of
+the transducer at t is independent of the simulated P_sim(t), which depends on the currents
+before t only. That matters on closed-loop data, where a feedback controller computes each
+current from the pressure it has just read: an estimate that used the window's samples would
+share their noise with the currents, and a candidate that changes how the currents act (a
+delay, a lag) would then "explain" noise on clean data.
 
-Windows start every :data:`STRIDE_S`; a window belongs to the fitted part of its run when it
-ends before the split, to the held-out part when it starts after it.
+Slow effects (a leak, a heat flow) accumulate along the window; fast ones (a valve lag, a
+delay) show right after each change of current. Windows start every :data:`STRIDE_S`; a
+window belongs to the fitted part of its run when it ends before the split, to the held-out
+part when its start estimate begins after it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from lab.diagnosis.data import RunData, savgol
+from lab.diagnosis.data import RunData, noise_std, savgol
 from lab.diagnosis.flows import ValveSet, plant_band
 from lab.params import RobotParams
 
 HORIZON_S = 0.5  #: prediction horizon H [s]
 STRIDE_S = 0.025  #: spacing of window starts [s]
-POINT_WINDOW_S = 0.05  #: cubic Savitzky-Golay window of the pressure estimates [s]
+ANCHOR_WINDOW_S = 0.06  #: samples before a window's start fitted for its start value [s]
+POINT_WINDOW_S = 0.05  #: cubic Savitzky-Golay window of the smoothed pressures [s]
 MOTION_WINDOW_S = 0.05  #: cubic Savitzky-Golay window of the joint angles and speeds [s]
 RATE_WINDOW_S = 0.03  #: window of the differentiated pressure of the one-step residual [s]
 OPEN_MA = 0.5  #: a window with a mean |i| at least this much has its valve "open" [mA]
 
 
-#: Point estimators of the chamber pressure at a window's start and end: (kind, order, window [s]).
-#: "past" fits the samples strictly before the point, "future" the point and those after it,
-#: "central" both sides (module docstring: one-sided estimators keep the estimates' noise out of
-#: the currents a feedback controller computed inside the window).
-ANCHOR = ("central", 3, 0.05)
-END = ("future", 3, 0.05)
-
-
-def point_kernel(spec, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(offsets, weights) of a least-squares polynomial estimate of a signal at a sample
-    from the samples at ``offsets`` around it: est[k] = sum_m w_m x[k + offsets_m]."""
-    kind, order, window_s = spec
-    w = max(int(round(window_s / dt)), order + 2)
-    if kind == "past":
-        offsets = np.arange(-w, 0)
-    elif kind == "future":
-        offsets = np.arange(0, w)
-    else:
-        half = w // 2
-        offsets = np.arange(-half, half + 1)
-    vander = np.vander(offsets.astype(float), order + 1, increasing=True)
+def anchor_kernel(dt: float, window_s: float = ANCHOR_WINDOW_S) -> tuple[np.ndarray, np.ndarray]:
+    """(offsets, weights) of the start estimate: the least-squares line through the samples
+    at offsets -w..-1, evaluated at offset 0: est[k] = sum_m w_m x[k + offsets_m]."""
+    w = max(int(round(window_s / dt)), 3)
+    offsets = np.arange(-w, 0)
+    vander = np.vander(offsets.astype(float), 2, increasing=True)
     return offsets, np.linalg.pinv(vander)[0]
 
 
@@ -79,10 +68,8 @@ def apply_kernel(x: np.ndarray, kernel, fallback: np.ndarray) -> np.ndarray:
 
 
 class ChamberLevel:
-    """One run's chamber data, windows and the H-step simulator (module docstring).
-
-    Chamber arrays have 6 columns: A1 A2 A3 B1 B2 B3.
-    """
+    """One run's chamber data and windows (module docstring). Chamber arrays have 6 columns:
+    A1 A2 A3 B1 B2 B3; window errors have shape (n_w, 6, n_h)."""
 
     def __init__(self, run: RunData, params: RobotParams, horizon_s: float = HORIZON_S) -> None:
         self.run = run
@@ -90,7 +77,6 @@ class ChamberLevel:
         self.k = air.k
         self.cp_ts = air.cp_j_per_kg_k * run.t_supply_k  #: cp T_s [J/kg]
         self.r_gas = air.r_gas_j_per_kg_k
-        self.cv = air.cp_j_per_kg_k / air.k
         self.p_atm = run.p_atm_pa
         self.ps_nom = run.supply_pa
         self.band = plant_band(self.p_atm, self.ps_nom)
@@ -117,33 +103,49 @@ class ChamberLevel:
         self.dv_mid = self._mid(self.dv)
         self.p = run.p
         self.p_est = savgol(self.p, POINT_WINDOW_S, dt)  #: (n, 6) smoothed pressures [Pa]
-        self.anchor_kernel = point_kernel(ANCHOR, dt)
-        self.end_kernel = point_kernel(END, dt)
-        self.p_anchor = apply_kernel(self.p, self.anchor_kernel, self.p_est)  #: start estimates [Pa]
-        self.p_end = apply_kernel(self.p, self.end_kernel, self.p_est)  #: end estimates [Pa]
         self.i = run.i
         self.ps_meas = None if run.ps is None else savgol(run.ps, POINT_WINDOW_S, dt)
+        rates = self.rate(self._mid(self.p_est), self.i, self.ps_nom, self.v_mid, self.dv_mid)
+        self.trend = np.vstack([np.zeros((1, 6)), np.cumsum(rates[:-1] * dt, axis=0)])  #: nominal integral [Pa]
+        rest = self.p - self.trend
+        #: transducer noise of each chamber [Pa], from the pressure less the model's kinks
+        self.sigma = noise_std(rest)
+        self.kernel = anchor_kernel(dt)
+        self.p_anchor = apply_kernel(rest, self.kernel, self.p_est - self.trend) + self.trend  #: start values [Pa]
         self.n_h = max(2, int(round(horizon_s / dt)))
         stride = max(1, int(round(STRIDE_S / dt)))
-        lead = max(0, -int(self.anchor_kernel[0].min()))
-        tail = max(0, int(self.end_kernel[0].max()))
-        self.starts = np.arange(lead, n - self.n_h - tail, stride)
+        lead = -(-len(self.kernel[0]) // stride) * stride  # whole strides (ChamberBatch)
+        self.lead = len(self.kernel[0])
+        self.starts = np.arange(lead, n - self.n_h, stride)
         ends = self.starts + self.n_h
         self.fit = ends < run.n_fit  #: windows of the fitted part
-        self.held = self.starts >= run.n_fit  #: windows of the held-out part
+        self.held = self.starts - self.lead >= run.n_fit  #: windows of the held-out part
         cur = np.abs(self.i)
         csum = np.vstack([np.zeros((1, 3)), np.cumsum(cur, axis=0)])
         mean_i = (csum[ends] - csum[self.starts]) / self.n_h
         self.open = np.hstack([mean_i, mean_i]) >= OPEN_MA  #: (n_w, 6) valve passing flow
-        #: measured change of each chamber over each window [Pa]
-        self.change = self.p_end[ends] - self.p_anchor[self.starts]
-        self._nominal: np.ndarray | None = None
+        from numpy.lib.stride_tricks import sliding_window_view
+
+        #: (n_w, 6, n_h) measured pressures at each window's samples t0+dt .. t0+H
+        self.measured = sliding_window_view(self.p, self.n_h, axis=0)[self.starts + 1]
+        ref = (self.p - self.p_anchor) ** 2  # the error of a start estimate at its own sample
+        cref = np.vstack([np.zeros((1, 6)), np.cumsum(ref, axis=0)])
+        #: (n_w, 6) sum over each window of the squared "age zero" error: the same samples'
+        #: noise, against which the metric measures the windows' errors
+        self.ref_sse = cref[ends + 1] - cref[self.starts + 1]
+        #: (n_w, 6) spread of each chamber's pressure about the run's mean [Pa^2 * samples]
+        self.spread = np.full((len(self.starts), 6), 1.0) * np.mean((self.p_est - self.p_est.mean(axis=0)) ** 2, axis=0)
 
     @staticmethod
     def _mid(x: np.ndarray) -> np.ndarray:
         out = x.copy()
         out[:-1] = 0.5 * (x[:-1] + x[1:])
         return out
+
+    @property
+    def anchor_gain(self) -> float:
+        """Sum of the squared start-estimate weights: its noise is sigma^2 times this."""
+        return float(np.dot(self.kernel[1], self.kernel[1]))
 
     # ------------------------------------------------------------------ the model
     def rate(self, p, i_v, ps, v, dv, u_extra=None, band=None):
@@ -166,36 +168,15 @@ class ChamberLevel:
         return np.hstack([ua, ub])
 
     def simulate(self, i_v=None, ps=None, u_extra=None, p0=None) -> np.ndarray:
-        """Pressures (n_w, 6) at the end of every window, integrated from ``p0`` (default: the
-        estimates at the starts) with the currents ``i_v`` (n, 3) held over each row (default:
-        the logged ones), the supply ``ps`` (n,) (default: the sidecar's, constant) and extra
-        flows ``u_extra`` (n, 6) [W] (see :class:`ChamberBatch`)."""
+        """Simulated pressures (n_w, 6, n_h) at each window's samples, from ``p0`` (default:
+        the start estimates) with the currents ``i_v`` (n, 3) held over each row (default: the
+        logged ones), the supply ``ps`` (n,) (default: the sidecar's, constant) and extra flows
+        ``u_extra`` (n, 6) [W] (see :class:`ChamberBatch`)."""
         return ChamberBatch([self]).simulate([{"i_v": i_v, "ps": ps, "u_extra": u_extra}], None if p0 is None else [p0])[0]
 
-    def errors(self, p_end: np.ndarray) -> np.ndarray:
-        """(n_w, 6) prediction errors: measured minus simulated pressure at the window ends [Pa]."""
-        return self.p_end[self.starts + self.n_h] - p_end
-
-    def nominal_errors(self) -> np.ndarray:
-        if self._nominal is None:
-            self._nominal = self.errors(self.simulate())
-        return self._nominal
-
-    def noise_floor(self, seed: int = 0, draws: int = 2) -> np.ndarray:
-        """(n_w, 6) mean square of the error that the transducers' noise alone puts in each window
-        [Pa^2]: the noise (at its estimated level, white) is added to the pressures and the
-        nominal error recomputed (Monte Carlo, ``draws`` draws)."""
-        rng = np.random.default_rng(seed)
-        sigma = self.run.pressure_noise_pa
-        acc = np.zeros((len(self.starts), 6))
-        for _ in range(draws):
-            noisy = self.p + rng.standard_normal(self.p.shape) * sigma
-            smooth = savgol(noisy, POINT_WINDOW_S, self.dt)
-            start = apply_kernel(noisy, self.anchor_kernel, smooth)[self.starts]
-            end = apply_kernel(noisy, self.end_kernel, smooth)[self.starts + self.n_h]
-            diff = (end - self.simulate(p0=start)) - self.nominal_errors()
-            acc += diff * diff
-        return acc / draws
+    def errors(self, p_sim: np.ndarray) -> np.ndarray:
+        """(n_w, 6, n_h) prediction errors: measured minus simulated pressures [Pa]."""
+        return self.measured - p_sim
 
     # ------------------------------------------------------------------ one-step view
     def rate_residual(self, i_v=None, ps=None, u_extra=None) -> np.ndarray:
@@ -326,18 +307,17 @@ class ChamberBatch:
         return k0, np.hstack([ka[1], kb[1]]), np.hstack([ka[2], kb[2]]), lo, hi
 
     def simulate(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
-        """Window-end pressures (n_w, 6) of each run; ``inputs[r]`` holds run r's ``i_v``,
-        ``ps`` and ``u_extra`` (each None for the nominal)."""
+        """Simulated window pressures (n_w, 6, n_h) of each run; ``inputs[r]`` holds run r's
+        ``i_v``, ``ps`` and ``u_extra`` (each None for the nominal)."""
         parts = [self.coefficients(lv, d.get("i_v"), d.get("ps"), d.get("u_extra")) for lv, d in zip(self.levels, inputs)]
         k0, k1, k2, lo, hi = (self._cat([p[m] for p in parts]) for m in range(5))
         views = [self._views(x) for x in (k0, k1, k2, lo, hi, self.g1, self.g2, self.w1, self.w2)]
         v_k0, v_k1, v_k2, v_lo, v_hi, v_g1, v_g2, v_w1, v_w2 = views
-        if p0 is None:
-            p = self.p_anchor[self.starts].copy()
-        else:
-            p = self.p_anchor[self.starts].copy()
+        p = self.p_anchor[self.starts].copy()
+        if p0 is not None:
             for sel, start in zip(self.select, p0):
                 p[sel] = start
+        out = np.empty((len(self.starts), 6, self.n_h))
         dt, half = self.dt, 0.5 * self.dt
         for m in range(self.n_h):
             a0, a1, a2 = v_k0[:, :, m], v_k1[:, :, m], v_k2[:, :, m]
@@ -347,4 +327,5 @@ class ChamberBatch:
             ph = p + half * r1
             pc = np.minimum(np.maximum(ph, lo_m), hi_m)
             p = p + dt * (v_g2[:, :, m] * (a0 + (a1 + a2 * pc) * pc) + v_w2[:, :, m] * ph)
-        return [p[sel] for sel in self.select]
+            out[:, :, m] = p
+        return [out[sel] for sel in self.select]

@@ -37,15 +37,13 @@ def _chamber_test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Tes
     cols = np.isin(CHAMBER_JOINT, joints)
     s2 = bundle.chamber_scale**2
     imp = noise = 0.0
-    deltas = []
-    for c, e0, e1, fl in zip(bundle.chambers, bundle.nominal_chamber, cand.chamber_errors, bundle.floor):
+    for c, s0, s1, fl in zip(bundle.chambers, bundle.nominal.sse, cand.chamber.sse, bundle.floor):
         rows = c.held[:, None] & cols[None, :]
-        imp += float(np.sum(e0[rows] ** 2 - e1[rows] ** 2))
+        imp += float(np.sum(s0[rows] - s1[rows]))
         noise += float(np.sum(fl[rows]))
-        deltas.append(e0 - e1)
-    var = bundle.chamber_noise_var(deltas, cols)
-    before = bundle.chamber_gap(bundle.nominal_chamber, joints=tuple(joints))
-    after = bundle.chamber_gap(cand.chamber_errors, joints=tuple(joints))
+    var = bundle.chamber_noise_var(cand.chamber.weights, cols)
+    before = bundle.chamber_gap(bundle.nominal.sse, joints=tuple(joints))
+    after = bundle.chamber_gap(cand.chamber.sse, joints=tuple(joints))
     return Test(imp / s2, 2.0 * np.sqrt(var) / s2, noise / s2, before, after)
 
 
@@ -76,10 +74,10 @@ def _test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Test:
 
 def _composite(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> tuple[list, list]:
     """Nominal errors with the candidate's on ``joints`` (all of a whole-arm candidate's)."""
-    ch, rb = bundle.nominal_chamber, bundle.nominal_rigid
+    ch, rb = bundle.nominal.sse, bundle.nominal_rigid
     if cand.level == "chamber":
         cols = np.isin(CHAMBER_JOINT, joints) if cand.per_joint else np.ones(6, dtype=bool)
-        ch = [np.where(cols[None, :], e1, e0) for e0, e1 in zip(ch, cand.chamber_errors)]
+        ch = [np.where(cols[None, :], e1, e0) for e0, e1 in zip(ch, cand.chamber.sse)]
     else:
         if cand.per_joint:
             rb = [np.where(np.isin(np.arange(3), joints)[None, :], e1, e0) for e0, e1 in zip(rb, cand.rigid_errors)]
@@ -182,7 +180,7 @@ def diagnose(
 def _diagnose_runs(runs: list[RunData], params: RobotParams, say) -> tuple[dict, dict]:
     say("nominal model: chamber windows, rigid-body torques, noise levels")
     bundle = Bundle(runs, params, progress=say)
-    nominal = bundle.gaps(bundle.nominal_chamber, bundle.nominal_rigid)
+    nominal = bundle.gaps(bundle.nominal.sse, bundle.nominal_rigid)
     gap_before = nominal["total"]
     fitted: list[Candidate] = []
     makers = list(cands.CHAMBER_CANDIDATES) + (list(cands.RIGID_CANDIDATES) if bundle.has_rigid else [])
