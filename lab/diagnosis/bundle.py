@@ -65,7 +65,9 @@ class Bundle:
             groups.setdefault((round(c.dt, 12), c.n_h), []).append(n)
         self.batches = [(ChamberBatch([self.chambers[n] for n in idx]), idx) for idx in groups.values()]
         self.nominal_errors = self.chamber_errors([{} for _ in runs])
-        self.nominal = ChamberResult([np.sum(e * e, axis=2) for e in self.nominal_errors], [e[:, :, -1] for e in self.nominal_errors])
+        self.nominal = ChamberResult(
+            [np.sum(e * e, axis=2) for e in self.nominal_errors], [e[:, :, -1] for e in self.nominal_errors]
+        )
         self.nominal_rigid = [g.err for g in self.rigids]
         # sensitivity of the windows to their start value, the noise correction of each window
         shifted = self.chamber_errors([{} for _ in runs], p0=[c.p_anchor[c.starts] + SENSITIVITY_PA for c in self.chambers])
@@ -82,6 +84,9 @@ class Bundle:
         self.rigid_scale = float(np.sqrt(np.mean(np.concatenate(taus) ** 2))) if taus else 1.0
         forces = [g.f[g.in_contact & g.valid].ravel() for g in self.rigids if g.f is not None and g.in_contact.any()]
         self.tip_scale = float(np.sqrt(np.mean(np.concatenate(forces) ** 2))) if forces else 1.0
+        #: lowering of the chamber level's noise floor, squared-gap units per sample: set when a
+        #: significant model's held-out error falls below the estimated floor (see core)
+        self.shift = 0.0
 
     # ------------------------------------------------------------------ simulation
     def chamber_errors(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
@@ -147,7 +152,7 @@ class Bundle:
             count += int(mask.sum()) * c.n_h
         if count == 0:
             return None
-        return self._gap(excess, count, self.chamber_scale, signed)
+        return self._gap(excess - self.shift * count * self.chamber_scale**2, count, self.chamber_scale, signed)
 
     def rigid_gap(self, errors: list[np.ndarray], joints=(0, 1, 2), part: str = "held", signed: bool = False) -> float | None:
         excess = 0.0
@@ -160,7 +165,7 @@ class Bundle:
                 if j not in g.free:
                     continue
                 x = e[rows, j]
-                excess += float(np.sum(x**2)) - float(g.noise_ms()[j]) * len(x)
+                excess += float(np.sum(x**2)) - float(np.sum(g.noise_ms()[rows, j]))
                 count += len(x)
         if count == 0:
             return None

@@ -19,9 +19,11 @@ Chamber level (H-step simulation of :mod:`lab.diagnosis.chamber`):
   supply (no parameter), or, without the column, a 1 L supply volume fed by a regulator of
   searched conductance (MODEL.md §7.4).
 
-Rigid-body level: ``friction`` tau_C tanh(qd/eps) + b qd per joint (non-negative least
-squares, eps picked from a short list) and ``payload``, a point mass m at the tip (its
-gravity and inertia, least squares).
+Rigid-body level: ``friction`` tau_C s + b qd per joint (non-negative least squares), with
+s either a smoothed Coulomb law tanh(qd/eps) or the Dahl state of :func:`dahl_state` (a
+LuGre-like presliding spring), the law and its one shape parameter picked from short lists,
+and
+``payload``, a point mass m at the tip (its gravity and inertia, least squares).
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ DELAY_GRID_S = (0.0005, 0.001, 0.0015, 0.0025, 0.004, 0.006, 0.009, 0.014, 0.02,
 SATURATION_GRID_MA = (1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 7.5, 8.5, 9.5)
 FILM_GRID = (2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0, 250.0)
 CONDUCTANCE_GRID = (3e-8, 6e-8, 1.2e-7, 2.5e-7, 5e-7, 1e-6, 2e-6, 4e-6)
-FRICTION_EPS_RAD_S = (0.003, 0.01, 0.03)
+FRICTION_SMOOTHING_RAD_S = (0.003, 0.01, 0.03, 0.1)  #: Coulomb law tanh(qd / eps)
+FRICTION_KAPPA_PER_RAD = (20.0, 60.0, 200.0, 600.0)  #: Dahl law, 1 / presliding travel
 LEAK_REF = 5e-12  #: coefficient at which the leak regressors are simulated [kg/(s Pa)]
 
 
@@ -258,33 +261,56 @@ def supply_pressure_drop(bundle: Bundle) -> Candidate:
 # --------------------------------------------------------------------------- rigid body
 
 
+def dahl_state(qd: np.ndarray, kappa: np.ndarray, dt: float) -> np.ndarray:
+    """(n, m) normalised friction state s of the Dahl model along the measured speed ``qd``
+    (n,), for each stiffness-to-Coulomb ratio kappa [1/rad] in ``kappa`` (m,):
+
+        ds/dt = kappa (qd - |qd| s),  friction torque = tau_C s + b qd,
+
+    integrated exactly over each row (speed held). s follows sgn(qd) after a travel of about
+    1/kappa: large kappa is Coulomb friction, small kappa a presliding spring (LuGre-like)."""
+    kappa = np.asarray(kappa, dtype=float)
+    out = np.empty((len(qd), len(kappa)))
+    state = np.zeros(len(kappa))
+    for k in range(len(qd)):
+        out[k] = state
+        v = qd[k]
+        target = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else state)
+        state = target + (state - target) * np.exp(-kappa * abs(v) * dt)
+    return out
+
+
+def _friction_shapes(g, j: int) -> list[tuple[dict, np.ndarray]]:
+    """The unit friction laws tried on joint index ``j``: (description, (n,) shape) pairs."""
+    qd = g.qd[:, j]
+    out = [({"law": "coulomb", "smoothing_rad_s": eps}, np.tanh(qd / eps)) for eps in FRICTION_SMOOTHING_RAD_S]
+    dahl = dahl_state(qd, np.asarray(FRICTION_KAPPA_PER_RAD), g.run.dt)
+    out += [({"law": "dahl", "presliding_rad": 1.0 / kappa}, dahl[:, m]) for m, kappa in enumerate(FRICTION_KAPPA_PER_RAD)]
+    return out
+
+
 def friction(bundle: Bundle) -> Candidate:
     errors = [e.copy() for e in bundle.nominal_rigid]
     params: dict[int, dict] = {}
     for j in range(3):
+        users = [(n, g) for n, g in enumerate(bundle.rigids) if g.usable and j in g.free]
+        if not users:
+            continue
+        shapes = {n: _friction_shapes(g, j) for n, g in users}
         best = None
-        for eps in FRICTION_EPS_RAD_S:
-            xs, ys = [], []
-            for g, e in zip(bundle.rigids, bundle.nominal_rigid):
-                if not g.usable or j not in g.free:
-                    continue
-                rows = g.fit
-                xs.append(np.column_stack([np.tanh(g.qd[rows, j] / eps), g.qd[rows, j]]))
-                ys.append(e[rows, j])
-            if not xs:
-                break
-            x, y = np.vstack(xs), np.concatenate(ys)
+        for m in range(len(shapes[users[0][0]])):
+            x = np.vstack([np.column_stack([shapes[n][m][1][g.fit], g.qd[g.fit, j]]) for n, g in users])
+            y = np.concatenate([bundle.nominal_rigid[n][g.fit, j] for n, g in users])
             scale = np.maximum(np.sqrt(np.mean(x**2, axis=0)), 1e-12)
             sol, res = nnls(x / scale, y)
             if best is None or res < best[0]:
-                best = (res, eps, sol / scale)
-        if best is None or not best[2].any():
+                best = (res, m, sol / scale)
+        if not best[2].any():
             continue
-        _, eps, (tc, b) = best
-        params[j] = {"coulomb_nm": float(tc), "viscous_nm_s": float(b), "smoothing_rad_s": eps}
-        for g, e in zip(bundle.rigids, errors):
-            if g.usable and j in g.free:
-                e[:, j] -= tc * np.tanh(g.qd[:, j] / eps) + b * g.qd[:, j]
+        _, m, (tc, b) = best
+        params[j] = {"coulomb_nm": float(tc), "viscous_nm_s": float(b), **shapes[users[0][0]][m][0]}
+        for n, g in users:
+            errors[n][:, j] -= tc * shapes[n][m][1] + b * g.qd[:, j]
     return Candidate("friction", "rigid", True, params, rigid_errors=errors)
 
 

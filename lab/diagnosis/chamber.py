@@ -202,8 +202,8 @@ class ChamberLevel:
 
     def temperatures(self, film: np.ndarray, u_valve: np.ndarray | None = None) -> np.ndarray:
         """Air temperatures (n, 6, m) [K] along the run for each of the m film coefficients h
-        [W/(m^2 K)] in ``film`` ((m,), or (6, m): one per chamber), integrated from T = T_s with the measured pressures and volumes
-        and the nominal mass flows u / (cp T_s) (MODEL.md §2.2(b), walls at T_s):
+        [W/(m^2 K)] in ``film`` ((m,), or (6, m): one per chamber), integrated from T = T_s with
+        the measured pressures and volumes and the nominal mass flows u / (cp T_s) (MODEL.md §2.2(b), walls at T_s):
 
             dT/dt = T / (P V) [(k-1) (u' + h A_w (T_w - T)) - (k-1) P dV/dt - R T u/(cp T_s)],
 
@@ -225,7 +225,11 @@ class ChamberLevel:
             uk = u[k][:, None]
             u_eff = np.where(uk < 0.0, uk * temp / tw, uk)
             heat = film * aw[k][:, None] * (tw - temp)
-            dtemp = temp / pv[k][:, None] * (km1 * (u_eff + heat) - km1 * (self.p_est[k] * self.dv[k])[:, None] - mdot_r[k][:, None] * temp)
+            dtemp = (
+                temp
+                / pv[k][:, None]
+                * (km1 * (u_eff + heat) - km1 * (self.p_est[k] * self.dv[k])[:, None] - mdot_r[k][:, None] * temp)
+            )
             temp = np.clip(temp + dt * dtemp, 0.5 * tw, 2.0 * tw)
         return out
 

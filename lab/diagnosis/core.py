@@ -60,7 +60,7 @@ def _rigid_test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Test:
         for j in js:
             x0, x1 = e0[g.held, j], e1[g.held, j]
             imp += float(np.sum(x0**2 - x1**2))
-            noise += float(g.noise_ms()[j]) * len(x0)
+            noise += float(np.sum(g.noise_ms()[g.held, j]))
             delta[:, j] = e0[:, j] - e1[:, j]
         var += g.noise_var(delta, g.held)
     before = bundle.rigid_gap(bundle.nominal_rigid, joints=tuple(joints))
@@ -180,16 +180,28 @@ def diagnose(
 def _diagnose_runs(runs: list[RunData], params: RobotParams, say) -> tuple[dict, dict]:
     say("nominal model: chamber windows, rigid-body torques, noise levels")
     bundle = Bundle(runs, params, progress=say)
-    nominal = bundle.gaps(bundle.nominal.sse, bundle.nominal_rigid)
-    gap_before = nominal["total"]
     fitted: list[Candidate] = []
     makers = list(cands.CHAMBER_CANDIDATES) + (list(cands.RIGID_CANDIDATES) if bundle.has_rigid else [])
     for make in makers:
         say(f"candidate {make.__name__}: fitting on {round(100 * FIT_FRACTION)} % of each run")
         fitted.append(make(bundle))
-    entries = []
-    for cand in fitted:
-        entries.append(_score(bundle, cand, gap_before, nominal["excess"]))
+    say("testing the candidates on the held-out data")
+    # The chamber level's noise floor is estimated; a significant model whose held-out error
+    # falls below it shows the floor was set too high: lower it to that model's level, then
+    # score again (the floor cannot lie above what a model reaches).
+    for _ in range(2):
+        nominal = bundle.gaps(bundle.nominal.sse, bundle.nominal_rigid)
+        entries = [_score(bundle, cand, nominal["total"], nominal["excess"]) for cand in fitted]
+        below = [
+            bundle.chamber_gap(_composite(bundle, cand, [j - 1 for j in e["joints"]])[0], signed=True)
+            for cand, e in zip(fitted, entries)
+            if e["significant"] and cand.level == "chamber"
+        ]
+        lowest = min([0.0] + [b for b in below if b is not None])
+        if lowest >= 0.0:
+            break
+        bundle.shift += lowest
+    gap_before = nominal["total"]
     # best first: the lowest held-out excess mean square (the shrink saturates at 1 once a
     # candidate brings the error down to the noise; the excess keeps ranking below it)
     order = sorted(range(len(entries)), key=lambda k: (entries[k]["excess_after"], entries[k]["effect"]))

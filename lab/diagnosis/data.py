@@ -198,7 +198,8 @@ def from_run(run: Run) -> RunData:
         if near.mean() < 0.5:
             raise _error(
                 where.with_suffix(".json"),
-                f"valve_test.current_ma is {i_test:+g} mA but i{j} in {where.name} holds it on only {100 * near.mean():.0f} % of rows",
+                f"valve_test.current_ma is {i_test:+g} mA but i{j} in {where.name} holds it on only "
+                f"{100 * near.mean():.0f} % of rows",
             )
     return RunData(
         path=where,

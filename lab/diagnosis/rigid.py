@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from lab.diagnosis.data import RunData, savgol
+from lab.diagnosis.data import RunData, noise_std, savgol
 from lab.model.arm import ArmModel
 from lab.params import RobotParams
 
@@ -85,21 +85,33 @@ class RigidLevel:
             if j in self.free:
                 self.err[:, j] = err[:, j]
         self.torque_noise = self.ra * np.sqrt(run.pressure_noise_pa[:3] ** 2 + run.pressure_noise_pa[3:] ** 2)
+        #: (3,) white noise of the force sensor's axes [N], when its force enters the error
+        self.force_noise = noise_std(run.f) if self.f is not None and run.contact is not None else np.zeros(3)
 
     def noise_var(self, delta: np.ndarray, mask: np.ndarray) -> float:
         """Variance [N^2 m^2] of sum_k n_k delta_k over the ``mask`` samples, n the torque error's
-        part due to the pressure transducers (white, smoothed by the filter): for the test of
-        :mod:`lab.diagnosis.significance`."""
+        part due to the pressure transducers and the force sensor (white, smoothed by the
+        filter; the force through J^T): for the test of :mod:`lab.diagnosis.significance`."""
         total = 0.0
+        kern = self.kernel[::-1]
+        d = np.where(mask[:, None], np.nan_to_num(delta), 0.0)
+        d[:, [j for j in range(3) if j not in self.free]] = 0.0
         for j in self.free:
-            d = np.where(mask, np.nan_to_num(delta[:, j]), 0.0)
-            b = np.convolve(d, self.kernel[::-1], mode="full")
+            b = np.convolve(d[:, j], kern, mode="full")
             total += self.torque_noise[j] ** 2 * float(np.dot(b, b))
+        if np.any(self.force_noise):
+            for i in range(3):
+                b = np.convolve(np.einsum("kj,kj->k", d, self.jac[:, i, :]), kern, mode="full")
+                total += self.force_noise[i] ** 2 * float(np.dot(b, b))
         return total
 
     def noise_ms(self) -> np.ndarray:
-        """(3,) expected square of the noise in one sample's error [N^2 m^2]."""
-        return self.torque_noise**2 * float(np.dot(self.kernel, self.kernel))
+        """(n, 3) expected square of the noise in each sample's error [N^2 m^2]."""
+        g2 = float(np.dot(self.kernel, self.kernel))
+        out = np.broadcast_to(self.torque_noise**2 * g2, (self.run.n, 3)).copy()
+        if np.any(self.force_noise):
+            out += np.einsum("kij,i->kj", self.jac**2, self.force_noise**2) * g2
+        return out
 
     def tip_errors(self, err: np.ndarray) -> np.ndarray:
         """(n, 3) tip-force error J^-T e [N] on well-conditioned samples in contact, else nan."""

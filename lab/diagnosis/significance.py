@@ -56,11 +56,7 @@ class Test:
 
     @property
     def significant(self) -> bool:
-        return (
-            self.z >= Z_CRIT
-            and self.shrink >= MIN_JOINT_SHRINK
-            and self.improvement >= MIN_NOISE_FRACTION * self.noise_power
-        )
+        return self.z >= Z_CRIT and self.shrink >= MIN_JOINT_SHRINK and self.improvement >= MIN_NOISE_FRACTION * self.noise_power
 
     def p_value(self) -> float:
         """One-sided p of z under the Gaussian null."""

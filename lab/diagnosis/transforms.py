@@ -7,6 +7,8 @@ Currents are returned as row averages: the H-step simulator holds one value per 
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.signal import cont2discrete, lfilter
 
@@ -22,6 +24,14 @@ def _row_average(x: np.ndarray) -> np.ndarray:
     return out
 
 
+@lru_cache(maxsize=256)
+def _spool_filter(natural_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of the second-order lag sampled with a held input (exact)."""
+    w = 2.0 * np.pi * natural_hz
+    num, den, _ = cont2discrete(([w * w], [1.0, 2.0 * DAMPING * w, w * w]), dt, method="zoh")
+    return np.ravel(num), np.asarray(den)
+
+
 def spool_lag(i_ma: np.ndarray, natural_hz, dt: float, i_max_ma: float = 10.0) -> np.ndarray:
     """(n, 3) spool current of a second-order lag (natural frequency ``natural_hz`` per joint,
     damping 0.707, -3 dB and 90 degrees at the natural frequency), driven by the held command
@@ -32,10 +42,9 @@ def spool_lag(i_ma: np.ndarray, natural_hz, dt: float, i_max_ma: float = 10.0) -
         if not np.isfinite(f):
             out[:, j] = i_ma[:, j]
             continue
-        w = 2.0 * np.pi * f
-        num, den, _ = cont2discrete(([w * w], [1.0, 2.0 * DAMPING * w, w * w]), dt, method="zoh")
-        y = lfilter(np.ravel(num), den, i_ma[:, j])  # y[k]: spool at t_k (rows < k held; rest at t_0)
-        nxt = lfilter(np.ravel(num), den, np.append(i_ma[:, j], i_ma[-1, j]))[1:]  # at t_k+1
+        num, den = _spool_filter(f, float(dt))
+        y = lfilter(num, den, np.append(i_ma[:, j], i_ma[-1, j]))  # y[k]: spool at t_k (rows < k held; rest at t_0)
+        y, nxt = y[:-1], y[1:]  # at t_k and t_k+1
         out[:, j] = np.clip(0.5 * (y + nxt), -i_max_ma, i_max_ma)
     return out
 

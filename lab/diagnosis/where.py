@@ -66,7 +66,7 @@ def _residuals(bundle: Bundle, subsystem: str, joints: list[int]) -> list[tuple[
     """Per run: (residual (n, k), noise-only residual (n, k), sample rate)."""
     out = []
     rng = np.random.default_rng(0)
-    for n, (c, g) in enumerate(zip(bundle.chambers, bundle.rigids)):
+    for c, g in zip(bundle.chambers, bundle.rigids):
         if subsystem in ("valve_flow", "chamber"):
             cols = np.isin(CHAMBER_JOINT, joints)
             res = c.rate_residual()[:, cols]

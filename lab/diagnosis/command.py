@@ -1,0 +1,78 @@
+"""``python -m lab diagnose RUN.csv [MORE.csv ...] --out DIR`` (DIAGNOSIS.md).
+
+Progress goes to stderr as it works, a short summary to stdout. Exit status 0; 2 with one
+line ``error: FILE: problem`` on stderr for a run that does not follow LOG_FORMAT.md or
+contradicts its sidecar (nothing is written); 1 when DIR cannot be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from lab.errors import LogFormatError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``python -m lab diagnose``."""
+    parser.add_argument("runs", nargs="+", type=Path, metavar="RUN.csv", help="runs in LOG_FORMAT.md (sidecars beside them)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="writes DIR/diagnosis.json and DIR/report.html")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def summary_lines(result: dict) -> list[str]:
+    v = result["verdict"]
+    gap = result["gap"]
+    lines = [f"gap (held-out, {result['validation']}): total {gap['total']:.4g}"]
+    subs = ", ".join(f"{k} {x:.3g}" for k, x in gap["by_subsystem"].items() if x is not None)
+    lines.append(f"  by subsystem: {subs}")
+    w = result["where"]
+    lines.append(f"  where: {w['subsystem']} on joint(s) {w['joints']}, band {w['band_hz']} Hz, {w['condition']}")
+    for c in result["candidates"][:4]:
+        mark = "significant" if c["significant"] else "not significant"
+        lines.append(f"  {c['effect']:22s} joints {c['joints']}: shrink {c['shrink']:.2f} ({mark})")
+    if v["effect"] == "none":
+        lines.append("verdict: none (the runs agree with the nominal model within the sensor noise)")
+    else:
+        lines.append(f"verdict: {v['effect']} on joint(s) {v['joints']}, the gap shrinks by {100 * v['shrink']:.0f} %")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    """Diagnose ``args.runs`` into ``args.out``; see the module docstring for the exit status."""
+    from lab.diagnosis.core import diagnose
+
+    if args.out.exists() and not args.out.is_dir():
+        print(f"error: {args.out}: exists and is not a directory", file=sys.stderr)
+        return 1
+    start = time.monotonic()
+
+    def progress(msg: str) -> None:
+        if not getattr(args, "quiet", False):
+            print(f"[{time.monotonic() - start:5.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    try:
+        result = diagnose(args.runs, out_dir=args.out, progress=progress)
+    except LogFormatError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"error: {args.out}: cannot write the outputs: {e.strerror or e}", file=sys.stderr)
+        return 1
+    for line in summary_lines(result):
+        print(line)
+    print(f"wrote {args.out / 'diagnosis.json'} and {args.out / 'report.html'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """A stand-alone entry point (the project's CLI wires :func:`add_arguments` and :func:`run`)."""
+    parser = argparse.ArgumentParser(prog="python -m lab diagnose", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

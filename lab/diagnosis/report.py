@@ -1,0 +1,353 @@
+"""The diagnosis on disk: ``diagnosis.json`` and a self-contained ``report.html``.
+
+The report needs no network: its figures are PNGs inside the page (data URIs). It holds the
+verdict, the gap table, where the gap lies, the ranked candidates, how the test works, and
+the figures a reader needs to believe the verdict: the held-out errors before and after the
+verdict's effect, their spectra against the noise's, the fitted effect's signature (the
+error against the quantity the effect depends on, before and after) and the fit's cost
+against its parameter.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import os
+import secrets
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import welch
+
+from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
+from lab.diagnosis.candidates import Candidate
+from lab.diagnosis.chamber import RATE_WINDOW_S
+from lab.diagnosis.data import savgol
+from lab.diagnosis.significance import MIN_JOINT_SHRINK, MIN_NOISE_FRACTION, Z_CRIT
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _pick(result: dict, details: dict) -> tuple[Candidate | None, list[int], str]:
+    """The candidate the figures show (the verdict's, else the best), its joints (0-based),
+    and the level shown."""
+    fitted: list[Candidate] = details["candidates"]
+    best = details["best"]
+    k = best if best is not None else 0
+    cand = fitted[k] if fitted else None
+    joints = [j - 1 for j in result["candidates"][k]["joints"]] if fitted else []
+    if cand is None:
+        return None, [0], "chamber"
+    if not joints:
+        joints = [0, 1, 2] if cand.level == "chamber" else sorted({j for g in details["bundle"].rigids for j in g.free})
+    return cand, joints, cand.level
+
+
+def _chamber_series(bundle: Bundle, cand: Candidate, joints: list[int]):
+    """Held-out window-end errors (time, before, after) of the chosen joints' chambers."""
+    cols = np.isin(CHAMBER_JOINT, joints)
+    t, before, after = [], [], []
+    offset = 0.0
+    for c, e0, e1 in zip(bundle.chambers, bundle.nominal.end, cand.chamber.end):
+        rows = c.held
+        times = c.run.t[c.starts[rows] + c.n_h] + offset
+        t.append(np.repeat(times, cols.sum()))
+        before.append(e0[rows][:, cols].ravel())
+        after.append(e1[rows][:, cols].ravel())
+        offset += c.run.t[-1] + 0.5
+    return np.concatenate(t), np.concatenate(before), np.concatenate(after)
+
+
+def _rigid_series(bundle: Bundle, cand: Candidate, joints: list[int]):
+    t, before, after = [], [], []
+    offset = 0.0
+    for g, e0, e1 in zip(bundle.rigids, bundle.nominal_rigid, cand.rigid_errors):
+        js = [j for j in joints if j in g.free]
+        if g.usable and js:
+            rows = g.held
+            t.append(np.repeat(g.run.t[rows] + offset, len(js)))
+            before.append(e0[rows][:, js].ravel())
+            after.append(e1[rows][:, js].ravel())
+        offset += g.run.t[-1] + 0.5
+    if not t:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(t), np.concatenate(before), np.concatenate(after)
+
+
+def _one_step(bundle: Bundle, cand: Candidate | None, joints: list[int], level: str):
+    """Per run: (one-step residual before, after, noise-only, rate, signature regressor)."""
+    out = []
+    rng = np.random.default_rng(0)
+    for n, (c, g) in enumerate(zip(bundle.chambers, bundle.rigids)):
+        if level == "chamber":
+            cols = np.isin(CHAMBER_JOINT, joints)
+            before = c.rate_residual()[:, cols]
+            after = before
+            if cand is not None and cand.inputs is not None:
+                after = c.rate_residual(**cand.inputs(n, c))[:, cols]
+            noise = savgol(rng.standard_normal((c.n, int(cols.sum()))) * c.sigma[cols], RATE_WINDOW_S, c.dt, deriv=1)
+            out.append((before, after, noise, 1.0 / c.dt, _chamber_regressor(c, cand, cols)))
+        else:
+            js = [j for j in joints if j in g.free]
+            if not g.usable or not js:
+                continue
+            before = np.nan_to_num(bundle.nominal_rigid[n][:, js])
+            after = np.nan_to_num(cand.rigid_errors[n][:, js]) if cand is not None else before
+            reg = g.qd[:, js] if cand is None or cand.effect == "friction" else g.payload[:, js]
+            out.append((before, after, np.zeros_like(before), 1.0 / g.run.dt, reg))
+    return out
+
+
+def _chamber_regressor(c, cand: Candidate | None, cols: np.ndarray) -> np.ndarray:
+    """The quantity the chamber effect depends on, per chamber column."""
+    effect = cand.effect if cand is not None else ""
+    i6 = np.hstack([c.i, c.i])[:, cols]
+    if effect == "flow_saturation":
+        return np.abs(i6)
+    if effect == "leakage":
+        dp = c.p_est[:, :3] - c.p_est[:, 3:]
+        return np.hstack([dp, dp])[:, cols]
+    if effect == "supply_pressure_drop":
+        ps = c.ps_meas if c.ps_meas is not None else np.full(c.n, c.ps_nom)
+        return np.repeat((c.ps_nom - ps)[:, None], int(cols.sum()), axis=1)
+    if effect == "heat_transfer":
+        return (c.p_est - c.p_est.mean(axis=0))[:, cols]
+    return savgol(i6, 0.02, c.dt, deriv=1)  # valve dynamics, delay: the rate of change of current
+
+
+REGRESSOR_LABEL = {
+    "flow_saturation": "|i| [mA]",
+    "leakage": "P_a - P_b [Pa]",
+    "supply_pressure_drop": "supply drop [Pa]",
+    "heat_transfer": "P - mean P [Pa]",
+    "friction": "joint speed [rad/s]",
+    "payload": "torque of 1 kg at the tip [N m]",
+}
+
+
+def figures(result: dict, details: dict) -> list[tuple[str, str]]:
+    """(caption, base64 PNG) of the report's figures."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    bundle: Bundle = details["bundle"]
+    cand, joints, level = _pick(result, details)
+    name = cand.effect if cand is not None else "none"
+    figs = []
+    # 1. gap by subsystem and joint
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    subs = {k: v for k, v in result["gap"]["by_subsystem"].items() if v is not None}
+    axes[0].bar(list(subs), list(subs.values()), color="tab:blue")
+    axes[0].set_title("gap by subsystem (held-out)", fontsize=9)
+    bj = {k: v for k, v in result["gap"]["by_joint"].items() if v is not None}
+    axes[1].bar([f"J{k}" for k in bj], list(bj.values()), color="tab:orange")
+    axes[1].set_title("gap by joint (held-out)", fontsize=9)
+    for ax in axes:
+        ax.tick_params(labelsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    figs.append(("Where the gap lies: the metric by subsystem and by joint, on held-out data", _png(fig)))
+    plt.close(fig)
+    if cand is None:
+        return figs
+    # 2. held-out errors before / after
+    t, before, after = (_chamber_series if level == "chamber" else _rigid_series)(bundle, cand, joints)
+    if len(t):
+        fig, ax = plt.subplots(figsize=(9, 3.2))
+        step = max(1, len(t) // 4000)
+        ax.plot(t[::step], before[::step], ".", ms=2, color="tab:red", label="nominal model")
+        ax.plot(t[::step], after[::step], ".", ms=2, color="tab:green", label=f"with {name}")
+        unit = "Pa (error 0.5 s ahead)" if level == "chamber" else "N m"
+        ax.set_ylabel(unit, fontsize=8)
+        ax.set_xlabel("time, runs end to end [s]", fontsize=8)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        js = ", ".join(f"J{j + 1}" for j in joints)
+        figs.append((f"Held-out prediction errors of the {level} level on {js}, before and after {name}", _png(fig)))
+        plt.close(fig)
+    # 3. spectra and 4. signature
+    series = _one_step(bundle, cand, joints, level)
+    if series:
+        fig, ax = plt.subplots(figsize=(9, 3.2))
+        acc = {}
+        for before, after, noise, fs, _ in series:
+            nper = int(min(len(before), 2 ** int(np.log2(max(2.0 * fs, 64)))))
+            for key, x in (("before", before), ("after", after), ("noise", noise)):
+                f, p = welch(x, fs=fs, nperseg=nper, axis=0)
+                acc.setdefault(key, []).append((f, p.mean(axis=1)))
+        for key, col in (("before", "tab:red"), ("after", "tab:green"), ("noise", "0.5")):
+            f, p = acc[key][0]
+            p = np.mean([q for g, q in acc[key] if len(g) == len(f)], axis=0)
+            if key == "noise" and not np.any(p):
+                continue
+            ax.loglog(
+                f[1:],
+                np.maximum(p[1:], 1e-30),
+                color=col,
+                lw=1,
+                label={"before": "nominal", "after": f"with {name}", "noise": "sensor noise alone"}[key],
+            )
+        ax.set_xlabel("frequency [Hz]", fontsize=8)
+        ax.set_ylabel("PSD of the one-step residual", fontsize=8)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which="both")
+        fig.tight_layout()
+        figs.append(("Spectra of the one-step residual before and after, and of the sensor noise alone", _png(fig)))
+        plt.close(fig)
+        fig, ax = plt.subplots(figsize=(9, 3.2))
+        x = np.concatenate([s[4].ravel() for s in series])
+        for k, (label, col) in enumerate((("nominal", "tab:red"), (f"with {name}", "tab:green"))):
+            y = np.concatenate([s[k].ravel() for s in series])
+            ok = np.isfinite(x) & np.isfinite(y)
+            if ok.sum() < 20:
+                continue
+            edges = np.unique(np.quantile(x[ok], np.linspace(0, 1, 31)))
+            idx = np.clip(np.searchsorted(edges, x[ok]) - 1, 0, len(edges) - 2)
+            means = np.array([y[ok][idx == b].mean() if np.any(idx == b) else np.nan for b in range(len(edges) - 1)])
+            ax.plot(0.5 * (edges[1:] + edges[:-1]), means, "o-", ms=3, color=col, label=label)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xlabel(REGRESSOR_LABEL.get(name, "rate of change of current [mA/s]"), fontsize=8)
+        ax.set_ylabel("mean one-step residual", fontsize=8)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        figs.append((f"Signature of {name}: the residual against what the effect depends on (binned means)", _png(fig)))
+        plt.close(fig)
+    # 5. fit cost against the parameter
+    if cand.curve:
+        fig, ax = plt.subplots(figsize=(9, 3.0))
+        grid = np.asarray(cand.curve["grid"])
+        for j, cost in enumerate(cand.curve["cost"]):
+            ax.semilogx(grid, cost, "o-", ms=3, label=f"J{j + 1}")
+        ax.set_xlabel(cand.curve["param"], fontsize=8)
+        ax.set_ylabel("fit cost (fitted part)", fontsize=8)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which="both")
+        fig.tight_layout()
+        figs.append((f"Fit of {name}: cost on the fitted part against its parameter", _png(fig)))
+        plt.close(fig)
+    return figs
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    if isinstance(x, dict):
+        return ", ".join(f"{k}: {_fmt(v)}" for k, v in x.items())
+    return html.escape(str(x))
+
+
+def report_html(result: dict, details: dict) -> str:
+    e = html.escape
+    v = result["verdict"]
+    where = result["where"]
+    gap = result["gap"]
+    cands = "".join(
+        f"<tr><td>{e(c['effect'])}</td><td>{e(str(c['joints']))}</td><td>{_fmt(c['params'])}</td>"
+        f"<td>{_fmt(c['gap_before'])}</td><td>{_fmt(c['gap_after'])}</td><td>{_fmt(c['shrink'])}</td>"
+        f"<td>{'yes' if c['significant'] else 'no'}</td><td>{_fmt(c['z'])}</td></tr>"
+        for c in result["candidates"]
+    )
+    subs = "".join(f"<tr><td>{e(k)}</td><td>{_fmt(x)}</td></tr>" for k, x in gap["by_subsystem"].items())
+    joints = "".join(f"<tr><td>J{e(k)}</td><td>{_fmt(x)}</td></tr>" for k, x in gap["by_joint"].items())
+    figs = "".join(
+        f'<figure><img src="data:image/png;base64,{png}" alt="{e(cap)}"><figcaption>{e(cap)}</figcaption></figure>'
+        for cap, png in figures(result, details)
+    )
+    notes = "".join(f"<li>{e(n)}</li>" for n in result.get("notes", []))
+    verdict = (
+        "<p><b>none</b>: no candidate improves the held-out predictions beyond what sensor noise and its free "
+        "parameters would give.</p>"
+        if v["effect"] == "none"
+        else f"<p><b>{e(v['effect'])}</b> on joint(s) {e(', '.join(map(str, v['joints'])) or 'all')}: "
+        f"the gap shrinks by {100 * v['shrink']:.0f} % on held-out data.</p>"
+    )
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Sim-to-real diagnosis</title>
+<style>body{{font-family:sans-serif;max-width:62em;margin:2em auto;line-height:1.4}}
+table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:.2em .5em;font-size:.9em}}
+img{{max-width:100%}}figcaption{{font-size:.9em;color:#444}}</style></head><body>
+<h1>Sim-to-real diagnosis</h1>
+<p>Runs: {e(", ".join(result["runs"]))}. Validation: {e(result["validation"])}.</p>
+<h2>Verdict</h2>{verdict}
+<h2>Where</h2><p>Subsystem <b>{e(str(where["subsystem"]))}</b>, joint(s) {e(str(where["joints"]))},
+band {e(str(where["band_hz"]))} Hz, condition: {e(str(where["condition"]))}.</p>
+<h2>Gap</h2><p>Metric: {e(gap["metric"])}. Total: <b>{_fmt(gap["total"])}</b>.</p>
+<table><tr><th>subsystem</th><th>gap</th></tr>{subs}</table>
+<table><tr><th>joint</th><th>gap</th></tr>{joints}</table>
+<h2>Candidates (best first)</h2>
+<table><tr><th>effect</th><th>joints</th><th>fitted parameters</th><th>gap before</th><th>gap after</th><th>shrink</th>
+<th>significant</th><th>z</th></tr>{cands}</table>
+<h2>Method</h2>
+<ul>
+<li><b>Chamber level</b> (valve flow and chamber): from the start of every 0.5 s window, the six chamber
+pressures are simulated with the model driven by the logged currents, the encoder angles (volumes) and the
+supply the model assumes, and compared with the measured pressures at every sample of the window. The start value
+is estimated from samples before the window only, so that no noise the controller reacted to inside the window
+enters the comparison. <b>Rigid body</b>: pressure torque r A (P<sub>a</sub> - P<sub>b</sub>) against
+M(q) q̈ + C q̇ + G (+ J<sup>T</sup>f in contact) from the encoders; <b>tip force</b>: the same error through J<sup>-T</sup>.</li>
+<li><b>Gap</b>: the held-out mean square error minus the sensor noise's share (measured on the same samples),
+square-rooted, over the level's scale; the total is the root sum of squares over levels. shrink = 1 - gap_after / gap_before.</li>
+<li><b>Candidates</b> are fitted on the first part of each run (grid and parabola for one parameter per joint,
+non-negative least squares for linear ones) and scored on the held-out rest.</li>
+<li><b>Significance</b>: the held-out improvement D = &Sigma;(e<sub>0</sub><sup>2</sup> - e<sub>c</sub><sup>2</sup>) is
+compared with its exact distribution if the nominal model were right (mean -&Sigma;d<sup>2</sup>, the price of the fitted
+parameters on fresh noise; variance 4 Var&lang;n, d&rang; from the estimated sensor noise through the known filters):
+z = D / (2 sd) &ge; {Z_CRIT:g}, and the candidate must shrink its joint's gap by at least
+{100 * MIN_JOINT_SHRINK:.0f} % and remove at
+least {100 * MIN_NOISE_FRACTION:.0f} % of the noise power of the tested data. A joint's own effect is tested joint by joint.</li>
+</ul>
+{"<h2>Notes</h2><ul>" + notes + "</ul>" if notes else ""}
+{figs}
+</body></html>
+"""
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON: {type(x).__name__}")
+
+
+def document_text(result: dict) -> str:
+    return json.dumps(result, indent=2, default=_json_default, allow_nan=False) + "\n"
+
+
+def write_outputs(result: dict, details: dict, out_dir: str | Path) -> tuple[Path, Path]:
+    """Write ``DIR/diagnosis.json`` and ``DIR/report.html``: both rendered first, written to
+    temporaries, then moved into place; on failure nothing new is left (a DIR this call made
+    is removed again)."""
+    out = Path(out_dir)
+    texts = [(out / "diagnosis.json", document_text(result)), (out / "report.html", report_html(result, details))]
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    temps = []
+    try:
+        for path, text in texts:
+            tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+            temps.append(tmp)
+            with open(tmp, "x", encoding="utf-8") as f:
+                f.write(text)
+        for (path, _), tmp in zip(texts, temps):
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp in temps:
+            tmp.unlink(missing_ok=True)
+        if made:
+            try:
+                out.rmdir()
+            except OSError:
+                pass
+        raise
+    return texts[0][0], texts[1][0]
