@@ -1,4 +1,4 @@
-"""The command line: ``python -m lab simulate | reproduce | identify-valve ...``."""
+"""The command line: ``python -m lab simulate | reproduce | identify-valve | diagnose | real-data ...``."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from lab import identify, reproduce
+from lab.diagnosis import command as diagnosis_command
 from lab.errors import LabError
 from lab.params import load_params
 from lab.realdata import command as realdata_command
@@ -139,6 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     realdata_command.add_arguments(real)
     real.set_defaults(handler=realdata_command.run)
+    diag = sub.add_parser(
+        "diagnose",
+        help="where the runs depart from the nominal model, which unmodelled effect, how much the gap shrinks",
+        description="Sim-to-real diagnosis (DIAGNOSIS.md): DIR/diagnosis.json and DIR/report.html from LOG_FORMAT.md runs.",
+    )
+    diagnosis_command.add_arguments(diag)
+    diag.set_defaults(handler=diagnosis_command.run)
     return parser
 
 
