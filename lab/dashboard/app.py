@@ -18,6 +18,7 @@ import viser.uplot as uplot
 import yourdfpy
 from viser.extras import ViserUrdf
 
+from lab.dashboard.diagnose_panel import DiagnosePanel
 from lab.dashboard.engine import MODES, OUTER, PRESETS, RANGES, Engine, Settings
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
@@ -102,6 +103,8 @@ class SessionView:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Lab"):
             self._build_lab()
+        with tabs.add_tab("Diagnose"):
+            self.diagnose = DiagnosePanel(self)
         with tabs.add_tab("Lessons"):
             self._build_lessons()
 
@@ -293,13 +296,17 @@ class SessionView:
             self.engine.rebuild()
             self._credit = 0.0
 
-    def record(self, client: viser.ClientHandle | None) -> None:
+    def recording_zip(self) -> bytes:
+        """The last "Record last [s]" seconds of every simulation, as runs in a zip."""
         with self.lock:
             keep = int(self.record_s.value * self.engine.rate_hz)
             for ch in self.engine.channels:
                 while len(ch.record) > keep:
                     ch.record.popleft()
-            data = self.engine.recording_zip()
+            return self.engine.recording_zip()
+
+    def record(self, client: viser.ClientHandle | None) -> None:
+        data = self.recording_zip()
         (client or self.client).send_file_download(f"pneumatic-lab-{self.engine.settings.mode}.zip", data)
 
     def _on_mode_change(self) -> None:
@@ -448,7 +455,9 @@ class LabServer:
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self.sessions.pop(client.client_id, None)
+            view = self.sessions.pop(client.client_id, None)
+        if view is not None:
+            view.diagnose.close()
 
     def _loop(self) -> None:
         last = time.perf_counter()
