@@ -23,7 +23,7 @@ from lab.diagnosis import where as where_mod
 from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.candidates import Candidate
 from lab.diagnosis.data import FIT_FRACTION, RunData, load_run
-from lab.diagnosis.significance import Test
+from lab.diagnosis.significance import HeldOutTest as Test
 from lab.params import RobotParams, load_params
 
 FORMAT = "pneumatic-diagnosis/1"
@@ -230,4 +230,15 @@ def _diagnose_runs(runs: list[RunData], params: RobotParams, say) -> tuple[dict,
         "verdict": verdict,
     }
     details = {"bundle": bundle, "candidates": fitted, "best": best, "nominal": nominal}
-    return result, details
+    return _plain(result), details
+
+
+def _plain(x):
+    """``x`` with numpy scalars turned into Python ones (the document is plain JSON)."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

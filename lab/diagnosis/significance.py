@@ -33,7 +33,7 @@ MIN_NOISE_FRACTION = 0.02
 
 
 @dataclass(frozen=True)
-class Test:
+class HeldOutTest:
     """The held-out test of one candidate on one joint (or on the whole arm)."""
 
     improvement: float  #: D, scaled by the level's scale squared

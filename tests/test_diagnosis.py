@@ -1,0 +1,302 @@
+"""The sim-to-real diagnosis (lab.diagnosis): its pieces, its command, and bad input.
+
+The blind study (runs made with effects the diagnoser is not told about) is in
+tests/test_diagnosis_blind.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lab.diagnosis import FORMAT, diagnose
+from lab.diagnosis import command as diag_command
+from lab.diagnosis import significance as sig
+from lab.diagnosis.bundle import Bundle
+from lab.diagnosis.candidates import dahl_state
+from lab.diagnosis.chamber import anchor_kernel
+from lab.diagnosis.data import load_run
+from lab.diagnosis.flows import ValveSet, plant_band
+from lab.diagnosis.transforms import delayed, saturated, spool_lag
+from lab.logs import read_run, write_run
+from lab.model.valve import chamber_flows_w, plant_band_pa
+from lab.params import load_params
+from lab.sim import experiments as ex
+
+SUBSYSTEMS = {"valve_flow", "chamber", "rigid_body", "tip_force"}
+EFFECTS = {
+    "friction",
+    "valve_dynamics",
+    "flow_saturation",
+    "supply_pressure_drop",
+    "heat_transfer",
+    "leakage",
+    "delay",
+    "payload",
+}
+
+
+def _write(result, meta, path: Path) -> Path:
+    write_run(path, result.columns, meta)
+    return path
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    """A few short simulated runs: clean, with a 40 Hz spool, clean without sensor noise."""
+    d = tmp_path_factory.mktemp("diag_runs")
+    sine = ex.TorqueSineSettings(frequency_hz=2.0, offset_nm=5.0, duration_s=3.0)
+    out = {}
+    out["clean"] = _write(*ex.run_torque_sine(sine, ex.PlantSettings(), seed=3), d / "clean.csv")
+    out["spool"] = _write(*ex.run_torque_sine(sine, ex.PlantSettings(valve_dynamics=True, substeps=4), seed=4), d / "spool.csv")
+    out["noiseless"] = _write(*ex.run_torque_sine(sine, ex.PlantSettings(sensor_noise=False), seed=5), d / "noiseless.csv")
+    return out
+
+
+# --------------------------------------------------------------------------- pieces
+
+
+def test_valve_set_matches_the_plant_valve_law():
+    params = load_params()
+    vs = ValveSet(params.valves)
+    rng = np.random.default_rng(1)
+    n = 400
+    i = rng.uniform(-12, 12, (n, 3))
+    i[::7] = 0.0
+    pa, pb = rng.uniform(0.5e5, 9e5, (n, 3)), rng.uniform(0.5e5, 9e5, (n, 3))
+    ps = rng.uniform(6e5, 8e5, n)
+    lo, hi = plant_band(params.air.p_atm_pa, ps[:, None])
+    ua, ub = vs.flows(i, pa, pb, ps[:, None], lo, hi)
+    for k in range(n):
+        band = plant_band_pa(params.air, ps[k])
+        assert math.isclose(lo[k, 0], band[0]) and math.isclose(hi[k, 0], band[1])
+        for j in range(3):
+            ref = chamber_flows_w(params.valves[j], i[k, j], pa[k, j], pb[k, j], ps[k], *band)
+            assert ua[k, j] == pytest.approx(ref[0], rel=1e-12, abs=1e-9)
+            assert ub[k, j] == pytest.approx(ref[1], rel=1e-12, abs=1e-9)
+
+
+def test_current_transforms():
+    dt = 0.002
+    i = np.zeros((400, 3))
+    i[10:] = 5.0
+    lag = spool_lag(i, np.full(3, 40.0), dt)
+    assert np.all(lag[:10] == 0.0) and lag[10, 0] > 0.0
+    assert lag[-1] == pytest.approx(np.full(3, 5.0), rel=1e-6)  # unit gain
+    assert np.all(spool_lag(i, np.full(3, np.inf), dt) == i)
+    d = delayed(i, np.array([0.004, 0.0, 0.003]), dt)
+    assert np.all(d[:, 1] == i[:, 1])
+    assert np.all(d[12:, 0] == 5.0) and np.all(d[:12, 0] == 0.0)  # two rows late
+    assert d[11, 2] == pytest.approx(2.5)  # half a row: the row's average
+    assert np.all(np.abs(saturated(i * 2, [3.0, 20.0, 1.0])) <= [3.0, 20.0, 1.0])
+
+
+def test_dahl_state_tends_to_the_sign_of_the_speed():
+    qd = np.concatenate([np.full(200, 0.5), np.full(200, -0.5)])
+    s = dahl_state(qd, np.array([20.0, 2000.0]), 0.002)
+    assert s[199, 1] == pytest.approx(1.0) and s[-1, 1] == pytest.approx(-1.0)
+    assert abs(s[5, 0]) < 0.5  # a soft presliding spring takes some travel
+    assert np.all(np.abs(s) <= 1.0 + 1e-12)
+
+
+def test_anchor_kernel_extrapolates_a_line_exactly():
+    offsets, w = anchor_kernel(0.002)
+    assert np.all(offsets < 0)  # strictly the samples before the window
+    x = 3.0 + 2.0 * offsets
+    assert float(np.dot(w, x)) == pytest.approx(3.0)
+
+
+def test_noise_free_run_is_predicted_to_rounding(runs):
+    """The chamber simulator reproduces the plant: without sensor noise its errors are ~0."""
+    bundle = Bundle([load_run(runs["noiseless"])], load_params())
+    err = bundle.nominal_errors[0]
+    assert float(np.sqrt(np.mean(err**2))) < 5.0  # Pa, against 300 Pa of sensor noise
+    assert not bundle.has_rigid  # every joint locked
+
+
+def test_significance_needs_z_shrink_and_size():
+    good = sig.HeldOutTest(improvement=10.0, noise_sd=1.0, noise_power=100.0, gap_before=0.1, gap_after=0.02)
+    assert good.significant and good.z == 10.0 and good.shrink == pytest.approx(0.8)
+    assert not sig.HeldOutTest(3.0, 1.0, 100.0, 0.1, 0.02).significant  # z below Z_CRIT
+    assert sig.Z_CRIT > 3.0
+    assert not sig.HeldOutTest(10.0, 1.0, 100.0, 0.1, 0.095).significant  # too small a shrink
+    assert not sig.HeldOutTest(1.0, 0.01, 1e6, 0.1, 0.02).significant  # a speck of the noise power
+    assert good.p_value() < 1e-20
+
+
+# --------------------------------------------------------------------------- the API and the document
+
+
+def _check_document(doc: dict, run_names: list[str]) -> None:
+    assert doc["format"] == FORMAT == "pneumatic-diagnosis/1"
+    assert doc["runs"] == run_names
+    assert isinstance(doc["validation"], str) and "held out" in doc["validation"]
+    gap = doc["gap"]
+    assert isinstance(gap["metric"], str)
+    assert set(gap["by_subsystem"]) == SUBSYSTEMS
+    assert set(gap["by_joint"]) == {"1", "2", "3"}
+    assert gap["total"] >= 0.0
+    assert set(doc["where"]) >= {"subsystem", "joints", "band_hz", "condition"}
+    assert {c["effect"] for c in doc["candidates"]} <= EFFECTS
+    for c in doc["candidates"]:
+        assert set(c) >= {"effect", "joints", "params", "gap_before", "gap_after", "shrink", "significant"}
+        assert c["gap_before"] == gap["total"]
+        if c["gap_before"] > 0:
+            assert c["shrink"] == pytest.approx(1.0 - c["gap_after"] / c["gap_before"])
+        assert all(j in (1, 2, 3) for j in c["joints"])
+    shrinks = [c["shrink"] for c in doc["candidates"]]
+    assert shrinks[0] == max(shrinks)  # best first
+    v = doc["verdict"]
+    if v["effect"] == "none":
+        assert v["joints"] == [] and not any(c["significant"] for c in doc["candidates"])
+    else:
+        first = next(c for c in doc["candidates"] if c["significant"])
+        assert (v["effect"], v["joints"], v["shrink"]) == (first["effect"], first["joints"], first["shrink"])
+    json.dumps(doc, allow_nan=False)
+
+
+def test_clean_run_is_none(runs):
+    messages: list[str] = []
+    doc = diagnose([runs["clean"]], progress=messages.append)
+    _check_document(doc, ["clean.csv"])
+    assert doc["verdict"] == {"effect": "none", "joints": [], "shrink": 0.0}
+    assert any("candidate" in m for m in messages)
+
+
+def test_spool_lag_is_found(runs):
+    doc = diagnose([runs["spool"]])
+    _check_document(doc, ["spool.csv"])
+    assert doc["verdict"]["effect"] == "valve_dynamics"
+    assert 1 in doc["verdict"]["joints"] and doc["verdict"]["shrink"] > 0.5
+    bandwidth = doc["candidates"][0]["params"]["bandwidth_hz"]  # one joint: a number; several: by joint
+    bandwidth = bandwidth["1"] if isinstance(bandwidth, dict) else bandwidth
+    assert 25.0 < bandwidth < 60.0  # the plant's spool: 40 Hz
+    assert doc["where"]["subsystem"] in ("valve_flow", "chamber")
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    diag_command.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_command_writes_both_files(runs, tmp_path, capsys):
+    out = tmp_path / "new" / "dir"
+    rc = diag_command.run(_parse([str(runs["spool"]), str(runs["clean"]), "--out", str(out)]))
+    assert rc == 0
+    captured = capsys.readouterr()
+    assert "verdict: valve_dynamics" in captured.out
+    assert "candidate" in captured.err  # progress
+    doc = json.loads((out / "diagnosis.json").read_text())
+    _check_document(doc, ["spool.csv", "clean.csv"])
+    page = (out / "report.html").read_text()
+    assert page.startswith("<!DOCTYPE html>") and page.count("data:image/png;base64,") >= 4
+    assert "http://" not in page and "https://" not in page and "<script" not in page  # offline
+    assert sorted(p.name for p in out.iterdir()) == ["diagnosis.json", "report.html"]
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def _bad_copy(src: Path, dst: Path, columns=None, meta=None) -> Path:
+    run = read_run(src)
+    cols = dict(run.columns) if columns is None else columns(dict(run.columns))
+    m = dict(run.meta) if meta is None else meta(dict(run.meta))
+    write_run(dst, cols, m)
+    return dst
+
+
+def _edit_text(src: Path, dst: Path, csv_edit=None, json_edit=None) -> Path:
+    text = src.read_text()
+    side = src.with_suffix(".json").read_text()
+    dst.write_text(csv_edit(text) if csv_edit else text)
+    dst.with_suffix(".json").write_text(json_edit(side) if json_edit else side)
+    return dst
+
+
+def _swap_times(text: str) -> str:
+    lines = text.split("\n")
+    lines[100], lines[101] = lines[101], lines[100]
+    return "\n".join(lines)
+
+
+def _drop_column(text: str, k: int = 5) -> str:
+    rows = [line.split(",") for line in text.split("\n") if line]
+    return "\n".join(",".join(f for c, f in enumerate(row) if c != k) for row in rows) + "\n"
+
+
+def _wrong_format(s, d):
+    return _edit_text(s, d, json_edit=lambda t: t.replace("pneumatic-arm-log/1", "pneumatic-arm-log/2"))
+
+
+def _missing_column(s, d):
+    return _edit_text(s, d, csv_edit=_drop_column)
+
+
+def _non_monotonic(s, d):
+    return _edit_text(s, d, csv_edit=_swap_times)
+
+
+def _too_short(s, d):
+    return _bad_copy(s, d, columns=lambda c: {k: v[:400] for k, v in c.items()})
+
+
+def _rate_mismatch(s, d):
+    return _bad_copy(s, d, meta=lambda m: {**m, "sample_rate_hz": 1000.0})
+
+
+def _locked_moves(s, d):
+    return _bad_copy(s, d, columns=lambda c: {**c, "q2": c["q2"] + np.linspace(0, 0.3, len(c["q2"]))})
+
+
+def _unknown_robot(s, d):
+    return _bad_copy(s, d, meta=lambda m: {**m, "robot": "other_arm"})
+
+
+def _missing_sidecar(s, d):
+    _edit_text(s, d)
+    d.with_suffix(".json").unlink()
+    return d
+
+
+BAD = {
+    "wrong format": (_wrong_format, "format"),
+    "missing column": (_missing_column, "missing required column"),
+    "non-monotonic time": (_non_monotonic, "strictly increasing"),
+    "too short": (_too_short, "too short"),
+    "rate mismatch": (_rate_mismatch, "sample_rate_hz"),
+    "locked joint moves": (_locked_moves, "locked_joints"),
+    "unknown robot": (_unknown_robot, "robot"),
+    "missing sidecar": (_missing_sidecar, "sidecar"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(case, runs, tmp_path, capsys):
+    make, needle = BAD[case]
+    bad = make(runs["clean"], tmp_path / "bad.csv")
+    out = tmp_path / "out"
+    rc = diag_command.run(_parse([str(runs["clean"]), str(bad), "--out", str(out)]))
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len([line for line in err if line.startswith("error:")]) == 1
+    line = err[-1]
+    assert line.startswith("error: ") and "bad." in line and needle in line, line
+    assert not out.exists()
+
+
+def test_valve_test_sidecar_must_match_its_current(tmp_path, capsys):
+    res, meta = ex.run_valve_test("valve_fill", ex.ValveTestSettings(joint=2, current_ma=6.0, duration_s=2.5), ex.PlantSettings())
+    path = _write(res, meta, tmp_path / "fill.csv")
+    rc = diag_command.run(_parse([str(path), "--out", str(tmp_path / "ok")]))
+    assert rc == 0
+    capsys.readouterr()
+    wrong = _bad_copy(path, tmp_path / "fill_bad.csv", meta=lambda m: {**m, "valve_test": {**m["valve_test"], "current_ma": 3.0}})
+    rc = diag_command.run(_parse([str(wrong), "--out", str(tmp_path / "no")]))
+    assert rc == 2 and "valve_test.current_ma" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()
