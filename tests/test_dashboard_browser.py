@@ -454,11 +454,6 @@ def test_press_50n_preset_switches_to_the_hybrid_mode(page, shots):
     _save(page, shots, "6_hybrid_50N.png")
 
 
-@pytest.mark.xfail(
-    reason="BUG: app.py SessionView.render() pads the force plot's 'estimate' series with NaN; uPlot's y "
-    "range becomes NaN..NaN and the 'Normal force on the table' plot is drawn blank (no lines, no y ticks)",
-    strict=True,
-)
 def test_hybrid_mode_plots_are_readable(page, shots):
     if _combobox_value(page, "Experiment") != "Hybrid force circle":
         _choose(page, "Preset", "Press 50 N")

@@ -74,12 +74,6 @@ def test_choices_and_switches_are_checked():
     assert checked(s, **{f.name: getattr(s, f.name) for f in fields(Settings)}) == s
 
 
-@pytest.mark.xfail(
-    reason="BUG: engine.checked() accepts a float joint/seed (1.5, 2.0, 0.5): joint=2.0 then makes every "
-    "advance() raise TypeError (tau[jt] with a float index) and seed=0.5 makes update() raise TypeError "
-    "after the settings were already committed",
-    strict=True,
-)
 def test_integer_settings_must_be_integers():
     for key, bad in (("joint", 1.5), ("joint", 2.0), ("seed", 0.5)):
         with pytest.raises(ValueError, match=key):
@@ -420,13 +414,6 @@ def _run_hybrid(view, n_frames: int) -> None:
         view.render()
 
 
-@pytest.mark.xfail(
-    reason="BUG: app.py SessionView.render() fills the force plot's 'estimate' series with NaN where it has "
-    "no sample yet (one sample per render at ~30 Hz against 100 Hz display samples, so the first ~17 s); uPlot "
-    "takes NaN for a number, the y scale becomes NaN..NaN and the whole force plot is blank; the estimate is "
-    "also plotted against the wrong times (render k at display sample k)",
-    strict=True,
-)
 def test_the_force_plot_estimate_is_finite_and_on_the_display_times(lab):
     with session(lab) as (browser, view), detached(lab, view):
         _run_hybrid(view, 60)
@@ -435,12 +422,6 @@ def test_the_force_plot_estimate_is_finite_and_on_the_display_times(lab):
         assert np.all(np.isfinite(estimate)), f"{np.isnan(estimate).sum()} NaN of {len(estimate)}"
 
 
-@pytest.mark.xfail(
-    reason="BUG: app.py SessionView.render() draws the three force arrows from the tip along the force "
-    "(0, 0, -50 N) * 2 mm/N, i.e. 0.1 m straight down into the table box, which hides them (the hybrid "
-    "screenshot shows no arrow)",
-    strict=True,
-)
 def test_the_force_arrows_stand_above_the_table(lab):
     with session(lab) as (browser, view), detached(lab, view):
         _run_hybrid(view, 45)

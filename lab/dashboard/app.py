@@ -19,7 +19,7 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from lab.dashboard.diagnose_panel import DiagnosePanel
-from lab.dashboard.engine import MODES, OUTER, PRESETS, RANGES, Engine, Settings
+from lab.dashboard.engine import DISPLAY_SECONDS, MODES, OUTER, PRESETS, RANGES, Engine, Settings
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
@@ -66,7 +66,8 @@ class SessionView:
         self.urdf = ViserUrdf(self.client, urdf, root_node_name="/arm")
         sc.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, position=(0.0, 0.0, -0.001))
         self.table = sc.add_box("/table", color=(196, 170, 130), dimensions=(0.5, 0.5, 0.02), position=(0.42, 0.0, -0.0105))
-        self.trace = sc.add_spline_catmull_rom("/trace", points=np.zeros((2, 3)), color=(230, 80, 20), thickness=0.004)
+        self.trace = sc.add_spline_catmull_rom("/trace", points=np.zeros((2, 3)), color=(150, 60, 200), thickness=0.004)
+        self._trace: list[np.ndarray] = []
         self.ref_marker = sc.add_icosphere("/reference", radius=0.012, color=(20, 160, 60))
         self.forces = sc.add_line_segments("/forces", points=np.zeros((3, 2, 3)), colors=np.zeros((3, 2, 3)), thickness=0.006)
         self.bars = []
@@ -158,7 +159,7 @@ class SessionView:
         self.plot_torque = gui.add_uplot(
             (x, x, x, x, x, x),
             (
-                _series("t [s]", "black"),
+                _series("t − now [s]", "black"),
                 _series("desired", "black", 1.5, [6, 4]),
                 _series("nonlinear", "#1f77b4"),
                 _series("proportional", "#d62728"),
@@ -167,12 +168,12 @@ class SessionView:
             ),
             title="Torque [N·m]: nonlinear (17) vs proportional, same reference",
             aspect=1.6,
-            scales={"x": uplot.Scale(time=False)},
+            scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
         self.plot_pressure = gui.add_uplot(
             (x,) * 7,
             (
-                _series("t [s]", "black"),
+                _series("t − now [s]", "black"),
                 *(
                     _series(f"P{c}{j} [kPa]", col)
                     for j, (ca, cb) in zip((1, 2, 3), (("#08519c", "#a50f15"), ("#3182bd", "#de2d26"), ("#6baed6", "#fb6a4a")))
@@ -181,31 +182,31 @@ class SessionView:
             ),
             title="Chamber pressures [kPa abs]",
             aspect=1.6,
-            scales={"x": uplot.Scale(time=False)},
+            scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
         self.plot_track = gui.add_uplot(
             (x,) * 4,
             (
-                _series("t [s]", "black"),
+                _series("t − now [s]", "black"),
                 _series("joint 1", "#1f77b4"),
                 _series("joint 2", "#ff7f0e"),
                 _series("joint 3", "#2ca02c"),
             ),
             title="Joint tracking error [deg]",
             aspect=1.6,
-            scales={"x": uplot.Scale(time=False)},
+            scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
         self.plot_force = gui.add_uplot(
             (x,) * 4,
             (
-                _series("t [s]", "black"),
+                _series("t − now [s]", "black"),
                 _series("command", "black", 1.5, [6, 4]),
                 _series("sensor", "#1f77b4"),
                 _series("estimate", "#ff7f0e"),
             ),
             title="Normal force on the table [N]",
             aspect=1.6,
-            scales={"x": uplot.Scale(time=False)},
+            scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
 
     def _build_lessons(self) -> None:
@@ -295,6 +296,7 @@ class SessionView:
         with self.lock:
             self.engine.rebuild()
             self._credit = 0.0
+        self._trace = []
 
     def recording_zip(self) -> bytes:
         """The last "Record last [s]" seconds of every simulation, as runs in a zip."""
@@ -311,6 +313,7 @@ class SessionView:
 
     def _on_mode_change(self) -> None:
         mode = self.engine.settings.mode
+        self._trace = []
         self.plot_torque.visible = mode == "torque_sine"
         self.plot_track.visible = mode in ("trajectory", "hold")
         self.plot_force.visible = mode == "hybrid_force"
@@ -354,6 +357,7 @@ class SessionView:
             if len(ch.display) < 2:
                 return
             t = ch.series("t")
+            t = t - t[-1]  # seconds before now: a fixed window, whatever the run's time
             q = e.joint_angles()
             mode = e.settings.mode
             pa = [ch.series(f"pa{j}") / 1e3 for j in (1, 2, 3)]
@@ -376,6 +380,7 @@ class SessionView:
             else:
                 fz = -ch.series("fz")
                 force_data = (t, -ch.series("fz_ref"), fz)
+                est = -np.array(ch.derived_values)[-len(t) :]
                 tip_ref = np.array([ch.last[ch.index[k]] for k in ("x_ref", "y_ref", "z_ref")])
             tip_now = e.arm.tip_position(q)
         self.urdf.update_cfg(q)
@@ -395,10 +400,6 @@ class SessionView:
                 f"J{j + 1} {v:.2f}°" for j, v in enumerate(track)
             )
         else:
-            self._est_hist = getattr(self, "_est_hist", [])
-            self._est_hist = (self._est_hist + [-forces["estimate"][2]])[-len(t) :]
-            est = np.full(len(t), np.nan)
-            est[-len(self._est_hist) :] = self._est_hist
             self.plot_force.data = (*force_data, est)
             self.numbers.content = (
                 f"**Normal force:** command {-forces['command'][2]:.0f} N · sensor {-forces['sensor'][2]:.1f} N · "
@@ -408,11 +409,12 @@ class SessionView:
         if mode in ("trajectory", "hold"):
             self.ref_marker.position = tuple(e.arm.tip_position([ch.last[ch.index[f"q_ref{j}"]] for j in (1, 2, 3)]))
         self.ref_marker.visible = mode != "torque_sine"
-        self._trace = (getattr(self, "_trace", []) + [tip_now])[-90:]
+        self._trace = (self._trace + [tip_now])[-90:]
         if len(self._trace) >= 2:
             self.trace.points = np.array(self._trace)
         if forces:
-            segs = np.array([[tip_now, tip_now + FORCE_ARROW_M_PER_N * forces[k]] for k in ("command", "sensor", "estimate")])
+            # each force on the table drawn as a segment ending at the tip, from above: it pushes down
+            segs = np.array([[tip_now - FORCE_ARROW_M_PER_N * forces[k], tip_now] for k in ("command", "sensor", "estimate")])
             self.forces.points = segs
             self.forces.colors = np.array([[[0, 0, 0]] * 2, [[30, 100, 220]] * 2, [[240, 130, 20]] * 2], dtype=np.uint8)
         self.forces.visible = bool(forces)
@@ -445,7 +447,7 @@ class LabServer:
             full = len(self.sessions) >= self.max_sessions
         if full:
             client.gui.add_markdown(
-                f"**The lab is full** ({self.max_sessions} sessions are running). Please try again in a few minutes."
+                f"**The lab is full** (all {self.max_sessions} seats are taken). Please try again in a few minutes."
             )
             client.add_notification("The lab is full", "Every seat is taken; please try again shortly.", color="yellow")
             return
@@ -468,6 +470,8 @@ class LabServer:
             with self._lock:
                 views = list(self.sessions.values())
             for view in views:
+                if view.client.client_id not in self.sessions:
+                    continue  # its tab closed meanwhile
                 try:
                     view.tick(dt)
                 except Exception:  # one session's failure never takes the server down
@@ -475,6 +479,8 @@ class LabServer:
             if now >= next_render:
                 next_render = now + 1.0 / DISPLAY_HZ
                 for view in views:
+                    if view.client.client_id not in self.sessions:
+                        continue
                     try:
                         view.render()
                     except Exception:

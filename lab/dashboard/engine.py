@@ -27,7 +27,7 @@ import numpy as np
 from lab.control.hierarchy import TorqueHierarchy
 from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
 from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
-from lab.control.torque import NonlinearTorque, ProportionalTorque, measured_torque_nm
+from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque, measured_torque_nm
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
 from lab.logs import write_run
 from lab.model.arm import ArmModel
@@ -84,6 +84,7 @@ RANGES = {
     "seed": (0, 2**31 - 1),
     "mystery_seed": (-1, 2**31 - 1),
 }
+INTEGER_SETTINGS = ("joint", "seed", "mystery_seed")
 #: Settings that rebuild the plants when they change (the rest apply live).
 REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed", "mystery_seed")
 
@@ -121,6 +122,8 @@ def checked(s: Settings, **changes) -> Settings:
                 isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and lo <= value <= hi
             ):
                 raise ValueError(f"{key} = {value!r} outside {lo}..{hi}")
+            if key in INTEGER_SETTINGS and not isinstance(value, int):
+                raise ValueError(f"{key} = {value!r}: a whole number")
         elif key == "mode" and value not in MODES:
             raise ValueError(f"mode = {value!r}: one of {', '.join(MODES)}")
         elif key == "outer" and value not in OUTER:
@@ -141,12 +144,18 @@ class Channel:
         self.display: deque[list[float]] = deque(maxlen=int(DISPLAY_SECONDS * rate / DISPLAY_EVERY))
         self.record: deque[list[float]] = deque(maxlen=int(RECORD_SECONDS * rate))
         self.last: list[float] | None = None
+        #: ``derived(row, sim) -> float`` adds one value per display row (the hybrid's force estimate)
+        self.derived = None
+        self.derived_values: deque[float] = deque(maxlen=self.display.maxlen)
+        self.last_estimate: np.ndarray | None = None
 
     def step(self) -> None:
         row = self.sim.step()
         self.record.append(row)
         if self.sim.n % DISPLAY_EVERY == 0:
             self.display.append(row)
+            if self.derived is not None:
+                self.derived_values.append(self.derived(row, self.sim))
         self.last = row
 
     def series(self, name: str) -> np.ndarray:
@@ -265,7 +274,25 @@ class Engine:
         meta = sidecar(experiment, ps, plant, {"name": f"{outer.name}+{torque.name}"}, text)
         ch = Channel(s.mode, sim, names, meta)
         ch.controller, ch.outer = torque, outer
+        if s.mode == "hybrid_force":
+            velocity = EncoderVelocity()  # the display's own, from the displayed encoder angles
+
+            def derived(row, sim):
+                ch.last_estimate = self._estimate_n(ch, row, velocity.update(row[0], row[1:4]))
+                return float(ch.last_estimate[2])
+
+            ch.derived = derived
         return ch
+
+    def _estimate_n(self, ch: Channel, row: list[float], qd) -> np.ndarray:
+        """The pressure-based tip force on the table [N] (§5.6) from one logged row."""
+        ix = ch.index
+        q = [row[ix[f"q{j}"]] for j in (1, 2, 3)]
+        tau = [
+            c.pulley_radius_m * c.area_m2 * (row[ix[f"pa{j + 1}"]] - row[ix[f"pb{j + 1}"]])
+            for j, c in enumerate(self.params.cylinders)
+        ]
+        return estimate_tip_force_n(self.arm, q, qd, tau)
 
     # --- live changes -----------------------------------------------------------------------
 
@@ -349,12 +376,9 @@ class Engine:
         if ch.last is None or "fz_ref" not in ch.index:
             return {}
         r, ix = ch.last, ch.index
-        q = [r[ix[f"q{j}"]] for j in (1, 2, 3)]
-        m_tau = [
-            c.pulley_radius_m * c.area_m2 * (r[ix[f"pa{j + 1}"]] - r[ix[f"pb{j + 1}"]])
-            for j, c in enumerate(self.params.cylinders)
-        ]
-        est = estimate_tip_force_n(self.arm, q, ch.sim.x[3:6], m_tau)
+        est = ch.last_estimate  # from the last displayed row's measured signals
+        if est is None:
+            return {}
         return {
             "command": np.array([0.0, 0.0, r[ix["fz_ref"]]]),
             "sensor": np.array([r[ix["fx"]], r[ix["fy"]], r[ix["fz"]]]),
