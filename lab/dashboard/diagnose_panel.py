@@ -26,6 +26,11 @@ _FIGURE = re.compile(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)" alt="(
 _NAME = re.compile(r"^[A-Za-z0-9_.\- ]{1,120}$")
 
 
+def report_figures(html: str) -> list[tuple[bytes, str]]:
+    """(PNG bytes, caption) of every figure embedded in a diagnosis report.html."""
+    return [(base64.b64decode(data), caption) for data, caption in _FIGURE.findall(html)]
+
+
 class DiagnosePanel:
     """Built inside a tab of a :class:`~lab.dashboard.app.SessionView`."""
 
@@ -140,6 +145,7 @@ class DiagnosePanel:
             self._refuse(f"the diagnosis failed: {e}")
         else:
             self.progress.content = "*done*"
+            self.view.engine.last_diagnosis = result  # what a lesson's objective reads
             self.show(result, out)
         finally:
             self.busy = False
@@ -170,8 +176,8 @@ class DiagnosePanel:
         from matplotlib.image import imread
 
         html = report.read_text()
-        for data, caption in _FIGURE.findall(html)[:3]:
-            rgba = imread(io.BytesIO(base64.b64decode(data)), format="png")
+        for png, caption in report_figures(html)[:3]:
+            rgba = imread(io.BytesIO(png), format="png")
             self.images.append(
                 self.view.client.gui.add_image((np.asarray(rgba)[..., :3] * 255).astype(np.uint8), label=caption[:80])
             )

@@ -180,6 +180,7 @@ class Engine:
         self.arm = arm or ArmModel()
         self.settings = settings
         self.channels: list[Channel] = []
+        self.last_diagnosis: dict | None = None  #: the Diagnose tab's last result for this session
         self.rebuild()
 
     # --- construction -----------------------------------------------------------------------
