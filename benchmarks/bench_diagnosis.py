@@ -23,13 +23,25 @@ from lab.sim import motion_experiments as mx
 def make_bundle(out: Path, clean: bool) -> list[Path]:
     ps = ex.PlantSettings(valve_dynamics=not clean)
     runs = [
-        ("sine_j1_2hz", ex.run_torque_sine(ex.TorqueSineSettings(joint=1, frequency_hz=2.0, offset_nm=4.0, duration_s=6.0), ps, 1)),
-        ("sine_j2_1hz", ex.run_torque_sine(ex.TorqueSineSettings(joint=2, frequency_hz=1.0, offset_nm=-6.0, duration_s=6.0), ps, 2)),
-        ("sine_j3_5hz", ex.run_torque_sine(ex.TorqueSineSettings(joint=3, amplitude_nm=5.0, frequency_hz=5.0, duration_s=6.0), ps, 3)),
+        (
+            "sine_j1_2hz",
+            ex.run_torque_sine(ex.TorqueSineSettings(joint=1, frequency_hz=2.0, offset_nm=4.0, duration_s=6.0), ps, 1),
+        ),
+        (
+            "sine_j2_1hz",
+            ex.run_torque_sine(ex.TorqueSineSettings(joint=2, frequency_hz=1.0, offset_nm=-6.0, duration_s=6.0), ps, 2),
+        ),
+        (
+            "sine_j3_5hz",
+            ex.run_torque_sine(ex.TorqueSineSettings(joint=3, amplitude_nm=5.0, frequency_hz=5.0, duration_s=6.0), ps, 3),
+        ),
         ("trajectory", mx.run_trajectory(mx.TrajectorySettings(), ps, 4)),
         ("hybrid_50n", mx.run_hybrid_force(mx.HybridSettings(duration_s=5.0), ps, 5)),
         ("fill_j1_6ma", ex.run_valve_test("valve_fill", ex.ValveTestSettings(joint=1, current_ma=6.0, duration_s=2.5), ps, 6)),
-        ("exhaust_j2_8ma", ex.run_valve_test("valve_exhaust", ex.ValveTestSettings(joint=2, current_ma=8.0, duration_s=2.5), ps, 7)),
+        (
+            "exhaust_j2_8ma",
+            ex.run_valve_test("valve_exhaust", ex.ValveTestSettings(joint=2, current_ma=8.0, duration_s=2.5), ps, 7),
+        ),
     ]
     paths = []
     for name, (result, meta) in runs:

@@ -93,8 +93,10 @@ class Bundle:
         """Every run's window errors (n_w, 6, n_h) for the per-run simulator inputs (``i_v``,
         ``ps``, ``u_extra``; see :meth:`ChamberLevel.simulate`), all runs simulated together."""
         out: list = [None] * len(self.runs)
+        if p0 is None:  # each model starts its windows from its own start values
+            p0 = [c.start_values(**d)[c.starts] if d else c.p_anchor[c.starts] for c, d in zip(self.chambers, inputs)]
         for batch, idx in self.batches:
-            sims = batch.simulate([inputs[n] for n in idx], None if p0 is None else [p0[n] for n in idx])
+            sims = batch.simulate([inputs[n] for n in idx], [p0[n] for n in idx])
             for n, p_sim in zip(idx, sims):
                 out[n] = self.chambers[n].errors(p_sim)
         return out

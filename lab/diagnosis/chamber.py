@@ -105,13 +105,11 @@ class ChamberLevel:
         self.p_est = savgol(self.p, POINT_WINDOW_S, dt)  #: (n, 6) smoothed pressures [Pa]
         self.i = run.i
         self.ps_meas = None if run.ps is None else savgol(run.ps, POINT_WINDOW_S, dt)
-        rates = self.rate(self._mid(self.p_est), self.i, self.ps_nom, self.v_mid, self.dv_mid)
-        self.trend = np.vstack([np.zeros((1, 6)), np.cumsum(rates[:-1] * dt, axis=0)])  #: nominal integral [Pa]
-        rest = self.p - self.trend
-        #: transducer noise of each chamber [Pa], from the pressure less the model's kinks
-        self.sigma = noise_std(rest)
         self.kernel = anchor_kernel(dt)
-        self.p_anchor = apply_kernel(rest, self.kernel, self.p_est - self.trend) + self.trend  #: start values [Pa]
+        self.trend = self.model_integral()  #: the nominal model's integral of its rate [Pa]
+        #: transducer noise of each chamber [Pa], from the pressure less the model's kinks
+        self.sigma = noise_std(self.p - self.trend)
+        self.p_anchor = self.start_values()  #: (n, 6) the nominal model's start values [Pa]
         self.n_h = max(2, int(round(horizon_s / dt)))
         stride = max(1, int(round(STRIDE_S / dt)))
         lead = -(-len(self.kernel[0]) // stride) * stride  # whole strides (ChamberBatch)
@@ -141,6 +139,26 @@ class ChamberLevel:
         out = x.copy()
         out[:-1] = 0.5 * (x[:-1] + x[1:])
         return out
+
+    def model_integral(self, i_v=None, ps=None, u_extra=None) -> np.ndarray:
+        """(n, 6) the running integral of a model's rate along the measured pressures [Pa]."""
+        i_v = self.i if i_v is None else i_v
+        if ps is None:
+            ps_arg, band = self.ps_nom, self.band
+        else:
+            mid = self._mid(np.asarray(ps, dtype=float))[:, None]
+            ps_arg, band = mid, plant_band(self.p_atm, mid)
+        rates = self.rate(self._mid(self.p_est), i_v, ps_arg, self.v_mid, self.dv_mid, u_extra, band)
+        return np.vstack([np.zeros((1, 6)), np.cumsum(rates[:-1] * self.dt, axis=0)])
+
+    def start_values(self, i_v=None, ps=None, u_extra=None, trend: np.ndarray | None = None) -> np.ndarray:
+        """(n, 6) start value of a window at every sample under a model (default: the nominal):
+        the line through the previous samples of the pressure *less the model's integral of its
+        rate*, extrapolated, plus that integral. Each model takes out its own kinks, so that
+        a model with a lag is not started from a value bent by the lag it explains."""
+        if trend is None:
+            trend = self.model_integral(i_v, ps, u_extra)
+        return apply_kernel(self.p - trend, self.kernel, self.p_est - trend) + trend
 
     @property
     def anchor_gain(self) -> float:
