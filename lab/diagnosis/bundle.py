@@ -174,18 +174,18 @@ class Bundle:
         return self._gap(excess, count, self.rigid_scale, signed)
 
     def tip_gap(self, errors: list[np.ndarray], part: str = "held") -> float | None:
-        num = 0.0
+        excess = 0.0
         count = 0
         for g, e in zip(self.rigids, errors):
             if not g.usable or g.f is None:
                 continue
             tip = g.tip_errors(e)
             rows = (g.held if part == "held" else g.fit) & ~np.isnan(tip[:, 0])
-            num += float(np.sum(tip[rows] ** 2))
+            excess += float(np.sum(tip[rows] ** 2)) - float(np.sum(g.tip_noise()[rows]))
             count += int(rows.sum()) * 3
         if count == 0:
             return None
-        return float(np.sqrt(num / count)) / self.tip_scale
+        return self._gap(excess, count, self.tip_scale, False)
 
     def gaps(self, chamber_sse: list[np.ndarray], rigid_errors: list[np.ndarray]) -> dict:
         """The gap dictionary of diagnosis.json (total, by subsystem, by joint) on held-out data,

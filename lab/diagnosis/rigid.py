@@ -113,13 +113,26 @@ class RigidLevel:
             out += np.einsum("kij,i->kj", self.jac**2, self.force_noise**2) * g2
         return out
 
+    def _tip_map(self) -> np.ndarray:
+        """(n, 3, 3) J^-T on well-conditioned samples in contact, nan elsewhere (cached)."""
+        if getattr(self, "_jinv_t", None) is None:
+            out = np.full((self.run.n, 3, 3), np.nan)
+            if self.f is not None and len(self.free) == 3:
+                rows = np.nonzero(self.in_contact & self.valid)[0]
+                if len(rows):
+                    jt = np.transpose(self.jac[rows], (0, 2, 1))
+                    good = np.linalg.cond(jt) < COND_MAX
+                    out[rows[good]] = np.linalg.inv(jt[good])
+            self._jinv_t = out
+        return self._jinv_t
+
+    def tip_noise(self) -> np.ndarray:
+        """(n,) expected squared norm of the noise in each sample's tip-force error [N^2]:
+        J^-T (torque noise) plus the force sensor's own noise (nan off contact)."""
+        g2 = float(np.dot(self.kernel, self.kernel))
+        inv = self._tip_map()
+        return np.einsum("kij,j->k", inv**2, self.torque_noise**2 * g2) + float(np.sum(self.force_noise**2)) * g2
+
     def tip_errors(self, err: np.ndarray) -> np.ndarray:
         """(n, 3) tip-force error J^-T e [N] on well-conditioned samples in contact, else nan."""
-        out = np.full((self.run.n, 3), np.nan)
-        if self.f is None or not self.in_contact.any() or len(self.free) < 3:
-            return out
-        for k in np.nonzero(self.in_contact & self.valid)[0]:
-            jt = self.jac[k].T
-            if np.linalg.cond(jt) < COND_MAX:
-                out[k] = np.linalg.solve(jt, err[k])
-        return out
+        return np.einsum("kij,kj->ki", self._tip_map(), np.nan_to_num(err))
