@@ -1,7 +1,17 @@
 """Sim-to-real diagnosis (DIAGNOSIS.md): where the gap lies, which effect, how far it shrinks.
 
-``diagnose(run_paths, out_dir=None, progress=None) -> dict`` is the API (the diagnosis.json
-document); :mod:`lab.diagnosis.command` is the ``python -m lab diagnose`` command.
+API: ``diagnose(run_paths, out_dir=None, progress=None) -> dict`` returns the diagnosis.json
+document (and writes DIR/diagnosis.json and DIR/report.html when ``out_dir`` is given);
+``progress`` receives one-line messages. A run that breaks LOG_FORMAT.md or contradicts its
+sidecar raises :class:`DiagnosisInputError` (a :class:`lab.errors.LogFormatError`) naming
+the file. :mod:`lab.diagnosis.command` is the command: ``add_arguments(parser)`` and
+``run(args) -> int``.
+
+Modules, in the order the data flows: ``data`` (reading and checks), ``flows`` (the valve
+law on arrays), ``chamber`` and ``rigid`` (each level's prediction from measured signals),
+``bundle`` (the runs together, the metric, the noise algebra), ``transforms`` and
+``candidates`` (the effects and their fits), ``significance`` (the held-out test),
+``where`` (band and condition), ``core`` (``diagnose``), ``report``, ``command``.
 """
 
 from lab.diagnosis.core import FORMAT, diagnose

@@ -28,8 +28,9 @@ from lab.params import RobotParams, load_params
 
 FORMAT = "pneumatic-diagnosis/1"
 METRIC = (
-    "normalised RMS prediction error beyond sensor noise (chamber: 0.5 s-ahead pressure simulation; "
-    "rigid body: torque; tip force: force), root sum of squares over levels"
+    "normalised RMS prediction error beyond sensor noise, root sum of squares over levels (chamber: pressures "
+    "simulated over 0.5 s windows from the logged currents; rigid body: pressure torque vs inverse dynamics; "
+    "tip force: pressure-based estimate vs sensor)"
 )
 
 
