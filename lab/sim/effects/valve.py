@@ -105,6 +105,10 @@ class Delay(Effect):
         self._times.clear()
         self._values.clear()
 
+    def max_rate_per_s(self, params: RobotParams, min_inertia_kgm2: float) -> float:
+        """A step of 0.5 ms at most, so the delayed command's switch is not smeared over a whole tick."""
+        return 0.6 / 5e-4 if self.delay_s > 0 else 0.0
+
     def initial_states(self, params: RobotParams, x_base: list[float]) -> list[float]:
         self.reset()
         return []
