@@ -148,9 +148,13 @@ class Channel:
         self.derived = None
         self.derived_values: deque[float] = deque(maxlen=self.display.maxlen)
         self.last_estimate: np.ndarray | None = None
+        self._array_n = -1
+        self._array = np.zeros((0, len(self.names)))
 
     def step(self) -> None:
-        row = self.sim.step()
+        # a tuple of floats: the garbage collector stops tracking it, so the 20 s record
+        # (10 000 rows a channel) costs no collection pauses
+        row = tuple(self.sim.step())
         self.record.append(row)
         if self.sim.n % DISPLAY_EVERY == 0:
             self.display.append(row)
@@ -158,9 +162,15 @@ class Channel:
                 self.derived_values.append(self.derived(row, self.sim))
         self.last = row
 
+    def display_array(self) -> np.ndarray:
+        """The display rows as one array (rows x columns), converted once per new row."""
+        if self._array_n != self.sim.n:
+            self._array = np.array(self.display, dtype=float).reshape(len(self.display), len(self.names))
+            self._array_n = self.sim.n
+        return self._array
+
     def series(self, name: str) -> np.ndarray:
-        k = self.index[name]
-        return np.fromiter((r[k] for r in self.display), float, len(self.display))
+        return self.display_array()[:, self.index[name]]
 
     def columns(self) -> dict[str, np.ndarray]:
         data = np.array(self.record)
@@ -351,11 +361,10 @@ class Engine:
         for ch in self.channels:
             if "tau_ref1" not in ch.index or self.settings.mode != "torque_sine":
                 continue
-            tau = self.params.cylinders[j - 1].pulley_radius_m * self.params.cylinders[j - 1].area_m2
-            rows = list(ch.display)[-n:]
-            if not rows:
+            ra = self.params.cylinders[j - 1].pulley_radius_m * self.params.cylinders[j - 1].area_m2
+            if not ch.display:
                 continue
-            e = np.array([tau * (r[ch.index[f"pa{j}"]] - r[ch.index[f"pb{j}"]]) - r[ch.index[f"tau_ref{j}"]] for r in rows])
+            e = (ra * (ch.series(f"pa{j}") - ch.series(f"pb{j}")) - ch.series(f"tau_ref{j}"))[-n:]
             out[ch.name] = (float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e))))
         return out
 
@@ -365,11 +374,9 @@ class Engine:
         if "q_ref1" not in ch.index:
             return []
         n = int(ERROR_WINDOW_S * self.rate_hz / DISPLAY_EVERY)
-        rows = list(ch.display)[-n:]
-        return [
-            float(np.degrees(np.sqrt(np.mean([(r[ch.index[f"q{j}"]] - r[ch.index[f"q_ref{j}"]]) ** 2 for r in rows]))))
-            for j in (1, 2, 3)
-        ]
+        if not ch.display:
+            return [0.0, 0.0, 0.0]
+        return [float(np.degrees(np.sqrt(np.mean(((ch.series(f"q{j}") - ch.series(f"q_ref{j}"))[-n:]) ** 2)))) for j in (1, 2, 3)]
 
     def forces_n(self) -> dict[str, np.ndarray]:
         """Tip forces on the table now [N]: commanded, sensor and the pressure-based estimate."""
