@@ -26,7 +26,7 @@ from lab.model.arm import DEFAULT_URDF
 
 DISPLAY_HZ = 30.0
 STEP_PERIOD_S = 0.005
-MAX_CATCH_UP_S = 0.1  #: a session that falls behind more than this skips ahead instead of racing
+MAX_CATCH_UP_S = 0.3  #: a session that falls behind more than this skips ahead instead of racing
 FORCE_ARROW_M_PER_N = 0.002
 MODE_LABELS = {
     "torque_sine": "Torque sine (arm held)",
@@ -477,7 +477,7 @@ class LabServer:
                 except Exception:  # one session's failure never takes the server down
                     traceback.print_exc()
             if now >= next_render:
-                next_render = now + 1.0 / DISPLAY_HZ
+                started = time.perf_counter()
                 for view in views:
                     if view.client.client_id not in self.sessions:
                         continue
@@ -485,6 +485,9 @@ class LabServer:
                         view.render()
                     except Exception:
                         traceback.print_exc()
+                # under load the display slows down rather than the simulations: rendering
+                # takes at most a third of the loop (30 Hz when there is room)
+                next_render = now + max(1.0 / DISPLAY_HZ, 3.0 * (time.perf_counter() - started))
             time.sleep(max(0.0, STEP_PERIOD_S - (time.perf_counter() - now)))
 
     def stop(self) -> None:
