@@ -118,35 +118,37 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a setting, e.g. --set frequency_hz=5 --set valve_dynamics=false (repeatable; keys below)",
     )
     sim.set_defaults(handler=lambda args: cmd_simulate(args, sim))
-    rep = sub.add_parser(
-        "reproduce",
-        help="reproduce the paper's experiments E1-E4: results.json, figures, claims table",
-        description="Run E1-E4 of MODEL.md §6 and write DIR/results.json, DIR/claims.md and PNG figures.",
+    commands = (
+        (
+            "reproduce",
+            reproduce,
+            "reproduce the paper's experiments E1-E4: results.json, figures, claims table",
+            "Run E1-E4 of MODEL.md §6 and write DIR/results.json, DIR/claims.md and PNG figures.",
+        ),
+        (
+            "identify-valve",
+            identify,
+            "fit the orifice law (14) and the surfaces (15)-(16) to valve_fill/valve_exhaust runs",
+            "Identify the servovalve flow from valve test runs (DIAGNOSIS.md): DIR/valve.json and DIR/report.html.",
+        ),
+        (
+            "real-data",
+            realdata_command,
+            "fit the lab's friction and leak laws to measured cylinders (../shared/data/evazillen)",
+            "Seal friction (friction FILE... --holdout-bar P --out DIR) and chamber leakage (leakage FILE... --out DIR) "
+            "identified on measured, single-acting cylinders with the plant's own laws.",
+        ),
+        (
+            "diagnose",
+            diagnosis_command,
+            "where the runs depart from the nominal model, which unmodelled effect, how much the gap shrinks",
+            "Sim-to-real diagnosis (DIAGNOSIS.md): DIR/diagnosis.json and DIR/report.html from LOG_FORMAT.md runs.",
+        ),
     )
-    reproduce.add_arguments(rep)
-    rep.set_defaults(handler=reproduce.run)
-    idv = sub.add_parser(
-        "identify-valve",
-        help="fit the orifice law (14) and the surfaces (15)-(16) to valve_fill/valve_exhaust runs",
-        description="Identify the servovalve flow from valve test runs (DIAGNOSIS.md): DIR/valve.json and DIR/report.html.",
-    )
-    identify.add_arguments(idv)
-    idv.set_defaults(handler=identify.run)
-    real = sub.add_parser(
-        "real-data",
-        help="fit the lab's friction and leak laws to measured cylinders (../shared/data/evazillen)",
-        description="Seal friction (friction FILE... --holdout-bar P --out DIR) and chamber leakage (leakage FILE... --out DIR) "
-        "identified on measured, single-acting cylinders with the plant's own laws.",
-    )
-    realdata_command.add_arguments(real)
-    real.set_defaults(handler=realdata_command.run)
-    diag = sub.add_parser(
-        "diagnose",
-        help="where the runs depart from the nominal model, which unmodelled effect, how much the gap shrinks",
-        description="Sim-to-real diagnosis (DIAGNOSIS.md): DIR/diagnosis.json and DIR/report.html from LOG_FORMAT.md runs.",
-    )
-    diagnosis_command.add_arguments(diag)
-    diag.set_defaults(handler=diagnosis_command.run)
+    for name, module, text, description in commands:  # each module brings add_arguments and run
+        command = sub.add_parser(name, help=text, description=description)
+        module.add_arguments(command)
+        command.set_defaults(handler=module.run)
     return parser
 
 
