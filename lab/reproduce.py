@@ -55,6 +55,16 @@ def measured_torques(cols) -> np.ndarray:
     return np.stack([torque_nm(params.cylinders[j], cols[f"pa{j + 1}"], cols[f"pb{j + 1}"]) for j in range(3)], axis=1)
 
 
+def tip_and_force_estimate(arm: ArmModel, cols, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """From a run's logged columns: the tip path [m] and the pressure-based force on the table
+    F_hat [N] (§5.6) at every row, with qd from differencing the encoder angles; shapes (n, 3)."""
+    q = np.stack([cols["q1"], cols["q2"], cols["q3"]], axis=1)
+    qd = np.vstack([np.zeros(3), np.diff(q, axis=0) * rate_hz])
+    tau = measured_torques(cols)
+    f_hat = np.array([estimate_tip_force_n(arm, q[k], qd[k], tau[k]) for k in range(len(q))])
+    return np.array([arm.tip_position(qk) for qk in q]), f_hat
+
+
 # ----------------------------------------------------------------------------------- E1
 
 
@@ -182,7 +192,8 @@ def e2(ctx: Context) -> dict:
 # ----------------------------------------------------------------------------------- E3
 
 
-def _rms_deg(cols) -> list[float]:
+def tracking_rms_deg(cols) -> list[float]:
+    """RMS of q - q_ref per joint over a run's logged columns [deg]."""
     return [float(np.degrees(np.sqrt(np.mean((cols[f"q{j}"] - cols[f"q_ref{j}"]) ** 2)))) for j in (1, 2, 3)]
 
 
@@ -196,7 +207,7 @@ def e3(ctx: Context) -> dict:
             result, _ = mx.run_trajectory(mx.TrajectorySettings(outer=outer), plant)
             runs[(outer, plant_name)] = result.columns
             key = f"{outer}_rms_deg" if plant_name == "bench" else f"ideal_{outer}_rms_deg"
-            out[key] = _rms_deg(result.columns)
+            out[key] = tracking_rms_deg(result.columns)
         ctx.log(f"E3: {outer}: bench {np.round(out[f'{outer}_rms_deg'], 2).tolist()} deg")
     out["ideal_rms_deg"] = [
         max(a, b) for a, b in zip(out["ideal_slotine_li_rms_deg"], out["ideal_computed_torque_rms_deg"], strict=True)
@@ -227,11 +238,8 @@ def e4(ctx: Context) -> dict:
         result, _ = mx.run_hybrid_force(replace(s, duration_s=1e9), BENCH)
         c = result.columns
         t = c["t"]
-        q = np.stack([c["q1"], c["q2"], c["q3"]], axis=1)
-        qd = np.vstack([np.zeros(3), np.diff(q, axis=0) * BENCH.rate_hz])
         tau = measured_torques(c)
-        f_hat = np.array([estimate_tip_force_n(arm, q[k], qd[k], tau[k]) for k in range(len(t))])
-        tip = np.array([arm.tip_position(qk) for qk in q])
+        tip, f_hat = tip_and_force_estimate(arm, c, BENCH.rate_hz)
         sel = t >= 2.0  # after the force ramp and the speed ramp
         sensor_n = -c["fz"][sel]
         est_err = f_hat[sel, 2] - c["fz"][sel]

@@ -22,12 +22,9 @@ def objective(engine):
     return True, "RMS error " + ", ".join(f"{v:.2f}°" for v in rms) + " — below 1.5° on every joint."
 
 
-def _rms(c):
-    return [float(np.degrees(np.sqrt(np.mean((c[f"q{j}"] - c[f"q_ref{j}"]) ** 2)))) for j in (1, 2, 3)]
-
-
 def headless(out: Path):
     from lab import figures
+    from lab.reproduce import tracking_rms_deg
     from lab.sim import experiments as ex
     from lab.sim import motion_experiments as mx
 
@@ -36,9 +33,9 @@ def headless(out: Path):
         for plant in ("bench", "ideal"):
             r, _ = mx.run_trajectory(mx.TrajectorySettings(outer=outer), ex.PLANTS[plant])
             runs[(outer, plant)] = r.columns
-            rms[(outer, plant)] = _rms(r.columns)
+            rms[(outer, plant)] = tracking_rms_deg(r.columns)
     r, _ = mx.run_trajectory(mx.TrajectorySettings(), ex.PlantSettings(valve_dynamics=True, friction=False))
-    no_friction = _rms(r.columns)
+    no_friction = tracking_rms_deg(r.columns)
     figures.trajectory(runs, out / "fig6_trajectory.png", out / "fig7_slotine_li.png", out / "fig8_computed_torque.png")
     bench = rms[("slotine_li", "bench")]
     return [

@@ -27,9 +27,8 @@ def objective(engine):
 
 def headless(out: Path):
     from lab import figures
-    from lab.control.hybrid import estimate_tip_force_n
     from lab.model.arm import ArmModel
-    from lab.reproduce import measured_torques
+    from lab.reproduce import tip_and_force_estimate
     from lab.sim import experiments as ex
     from lab.sim import motion_experiments as mx
 
@@ -37,11 +36,7 @@ def headless(out: Path):
     for force in (50.0, 220.0):
         r, _ = mx.run_hybrid_force(mx.HybridSettings(force_n=force, laps=1.0), ex.PLANTS["bench"])
         c = r.columns
-        q = np.stack([c["q1"], c["q2"], c["q3"]], axis=1)
-        qd = np.vstack([np.zeros(3), np.diff(q, axis=0) * 500.0])
-        tau = measured_torques(c)
-        f_hat = np.array([estimate_tip_force_n(arm, q[k], qd[k], tau[k]) for k in range(len(q))])
-        tip = np.array([arm.tip_position(qk) for qk in q])
+        tip, f_hat = tip_and_force_estimate(arm, c, ex.PLANTS["bench"].rate_hz)
         sel = c["t"] >= 2.0
         sensor = float(np.mean(-c["fz"][sel]))
         est_rms = float(np.sqrt(np.mean((f_hat[sel, 2] - c["fz"][sel]) ** 2)))

@@ -57,7 +57,7 @@ def headless(out: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from lab.reproduce import measured_torques
+    from lab.reproduce import measured_torques, tracking_rms_deg
     from lab.sim import experiments as ex
     from lab.sim import motion_experiments as mx
 
@@ -71,7 +71,7 @@ def headless(out: Path):
     for lam in lams:
         r, _ = mx.run_trajectory(mx.TrajectorySettings(lambda_per_s=lam), ex.PLANTS["bench"])
         c = r.columns
-        tracks.append(max(float(np.degrees(np.sqrt(np.mean((c[f"q{j}"] - c[f"q_ref{j}"]) ** 2)))) for j in (1, 2, 3)))
+        tracks.append(max(tracking_rms_deg(c)))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.5))
     a1.plot(ks, errs, "o-")
     a1.axhline(TORQUE_TARGET_PCT, color="k", ls="--")
