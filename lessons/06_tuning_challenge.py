@@ -15,7 +15,7 @@ TRACK_TARGET_DEG = 1.0  #: RMS tracking error on every joint
 
 
 def changes(engine) -> list[str]:
-    from lab.dashboard.engine import Settings
+    from lab.dashboard.settings import Settings
 
     default = Settings()
     ignore = {"mode", "outer", "frequency_hz", "speed", "seed"}

@@ -30,7 +30,8 @@ import zstandard
 from websockets.sync.client import connect
 
 from lab.dashboard.app import MODE_LABELS, LabServer
-from lab.dashboard.engine import PRESETS, RANGES, REBUILD, Engine, Settings, checked
+from lab.dashboard.engine import Engine
+from lab.dashboard.settings import PRESETS, RANGES, REBUILD, Settings, checked
 from lab.errors import SimulationDiverged
 from lab.logs import read_run
 

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from lab.dashboard.engine import Engine, Settings
+from lab.dashboard.engine import Engine
+from lab.dashboard.settings import Settings
 from lab.lessons import LESSONS_DIR, discover_lessons
 
 ROOT = Path(__file__).resolve().parents[1]

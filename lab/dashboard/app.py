@@ -19,7 +19,8 @@ import yourdfpy
 from viser.extras import ViserUrdf
 
 from lab.dashboard.diagnose_panel import DiagnosePanel
-from lab.dashboard.engine import DISPLAY_SECONDS, MODES, OUTER, PRESETS, RANGES, Engine, Settings
+from lab.dashboard.engine import DISPLAY_SECONDS, Engine
+from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, Settings
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF

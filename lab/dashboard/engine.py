@@ -19,7 +19,6 @@ import math
 import tempfile
 import zipfile
 from collections import deque
-from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
 from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
 from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque, measured_torque_nm
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
+from lab.dashboard.settings import RANGES, REBUILD, Settings, checked
 from lab.logs import write_run
 from lab.model.arm import ArmModel
 from lab.params import N_JOINTS, load_params
@@ -38,99 +38,10 @@ from lab.sim.plant import TableContact
 from lab.sim.sensors import Sensors
 from lab.sim.simulator import MEASURED_COLUMNS, Simulation
 
-MODES = ("torque_sine", "trajectory", "hybrid_force", "hold")
-OUTER = ("slotine_li", "computed_torque")
 DISPLAY_EVERY = 5  #: one display sample every 5 ticks (100 Hz at 500 Hz)
 DISPLAY_SECONDS = 5.0  #: the plots' window [s]
 RECORD_SECONDS = 20.0  #: how much a recording can hold [s]
 ERROR_WINDOW_S = 2.0  #: running RMS / peak errors over this window [s]
-
-
-@dataclass(frozen=True)
-class Settings:
-    """Everything a student sets; ranges are enforced by :data:`RANGES`."""
-
-    mode: str = "torque_sine"
-    outer: str = "slotine_li"
-    joint: int = 1
-    frequency_hz: float = 1.0
-    amplitude_nm: float = 10.0
-    k_tau_per_s: float = 40.0
-    kp_ma_per_nm: float = 1.0
-    omega_rad_s: float = 15.0
-    lambda_per_s: float = 8.0
-    p_supply_pa: float = 790825.0
-    force_n: float = 50.0
-    valve_dynamics: bool = True
-    current_limit: bool = True
-    friction: bool = True
-    speed: float = 1.0
-    seed: int = 0
-    mystery_seed: int = -1  #: >= 0: the plants carry a hidden effect drawn from this seed
-
-
-#: (min, max) of every numeric setting: the page's sliders use them and the server re-checks.
-RANGES = {
-    "joint": (1, 3),
-    "frequency_hz": (0.1, 10.0),
-    "amplitude_nm": (0.0, 40.0),
-    "k_tau_per_s": (0.0, 400.0),
-    "kp_ma_per_nm": (0.0, 5.0),
-    "omega_rad_s": (1.0, 40.0),
-    "lambda_per_s": (0.5, 30.0),
-    "p_supply_pa": (3.0e5, 7.90825e5),
-    "force_n": (0.0, 240.0),
-    "speed": (0.1, 2.0),
-    "seed": (0, 2**31 - 1),
-    "mystery_seed": (-1, 2**31 - 1),
-}
-INTEGER_SETTINGS = ("joint", "seed", "mystery_seed")
-#: Settings that rebuild the plants when they change (the rest apply live).
-REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed", "mystery_seed")
-
-PRESETS = {
-    "Fig. 4 at 1 Hz": {
-        "mode": "torque_sine",
-        "frequency_hz": 1.0,
-        "amplitude_nm": 10.0,
-        "k_tau_per_s": 40.0,
-        "kp_ma_per_nm": 1.5,
-    },
-    "Fig. 4 at 5 Hz": {
-        "mode": "torque_sine",
-        "frequency_hz": 5.0,
-        "amplitude_nm": 10.0,
-        "k_tau_per_s": 40.0,
-        "kp_ma_per_nm": 1.5,
-    },
-    "Ideal valve, 5 Hz": {"mode": "torque_sine", "frequency_hz": 5.0, "valve_dynamics": False, "current_limit": False},
-    "Five poses, Slotine-Li": {"mode": "trajectory", "outer": "slotine_li"},
-    "Five poses, computed torque": {"mode": "trajectory", "outer": "computed_torque"},
-    "Press 50 N": {"mode": "hybrid_force", "force_n": 50.0},
-    "Press 220 N": {"mode": "hybrid_force", "force_n": 220.0},
-}
-
-
-def checked(s: Settings, **changes) -> Settings:
-    """``s`` with ``changes``, each range-checked; raises ValueError naming the field."""
-    for key, value in changes.items():
-        if key not in Settings.__dataclass_fields__:
-            raise ValueError(f"unknown setting {key!r}")
-        if key in RANGES:
-            lo, hi = RANGES[key]
-            if not (
-                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and lo <= value <= hi
-            ):
-                raise ValueError(f"{key} = {value!r} outside {lo}..{hi}")
-            if key in INTEGER_SETTINGS and not isinstance(value, int):
-                raise ValueError(f"{key} = {value!r}: a whole number")
-        elif key == "mode" and value not in MODES:
-            raise ValueError(f"mode = {value!r}: one of {', '.join(MODES)}")
-        elif key == "outer" and value not in OUTER:
-            raise ValueError(f"outer = {value!r}: one of {', '.join(OUTER)}")
-        elif key in ("valve_dynamics", "current_limit", "friction") and not isinstance(value, bool):
-            raise ValueError(f"{key} = {value!r}: true or false")
-    return replace(s, **changes)
 
 
 class Channel:
@@ -185,10 +96,10 @@ class Channel:
 class Engine:
     """The simulations of one session and the quantities the page shows."""
 
-    def __init__(self, settings: Settings = Settings(), arm: ArmModel | None = None) -> None:
+    def __init__(self, settings: Settings | None = None, arm: ArmModel | None = None) -> None:
         self.params = load_params()
         self.arm = arm or ArmModel()
-        self.settings = settings
+        self.settings = settings or Settings()
         self.channels: list[Channel] = []
         self.last_diagnosis: dict | None = None  #: the Diagnose tab's last result for this session
         self.rebuild()
@@ -407,4 +318,4 @@ class Engine:
         return buf.getvalue()
 
 
-__all__ = ["Engine", "Settings", "MODES", "PRESETS", "RANGES", "checked", "measured_torque_nm"]
+__all__ = ["Engine", "measured_torque_nm"]

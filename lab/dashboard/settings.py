@@ -1,0 +1,101 @@
+"""What a student sets in a dashboard session: :class:`Settings`, their ranges and the presets.
+
+No viser and no simulation here: the engine builds its plants from a :class:`Settings`, the page
+draws its controls from :data:`RANGES`, and :func:`checked` is the one gate every change from the
+page goes through.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+MODES = ("torque_sine", "trajectory", "hybrid_force", "hold")
+OUTER = ("slotine_li", "computed_torque")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a student sets; ranges are enforced by :data:`RANGES`."""
+
+    mode: str = "torque_sine"
+    outer: str = "slotine_li"
+    joint: int = 1
+    frequency_hz: float = 1.0
+    amplitude_nm: float = 10.0
+    k_tau_per_s: float = 40.0
+    kp_ma_per_nm: float = 1.0
+    omega_rad_s: float = 15.0
+    lambda_per_s: float = 8.0
+    p_supply_pa: float = 790825.0
+    force_n: float = 50.0
+    valve_dynamics: bool = True
+    current_limit: bool = True
+    friction: bool = True
+    speed: float = 1.0
+    seed: int = 0
+    mystery_seed: int = -1  #: >= 0: the plants carry a hidden effect drawn from this seed
+
+
+#: (min, max) of every numeric setting: the page's sliders use them and the server re-checks.
+RANGES = {
+    "joint": (1, 3),
+    "frequency_hz": (0.1, 10.0),
+    "amplitude_nm": (0.0, 40.0),
+    "k_tau_per_s": (0.0, 400.0),
+    "kp_ma_per_nm": (0.0, 5.0),
+    "omega_rad_s": (1.0, 40.0),
+    "lambda_per_s": (0.5, 30.0),
+    "p_supply_pa": (3.0e5, 7.90825e5),
+    "force_n": (0.0, 240.0),
+    "speed": (0.1, 2.0),
+    "seed": (0, 2**31 - 1),
+    "mystery_seed": (-1, 2**31 - 1),
+}
+INTEGER_SETTINGS = ("joint", "seed", "mystery_seed")
+#: Settings that rebuild the plants when they change (the rest apply live).
+REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed", "mystery_seed")
+
+PRESETS = {
+    "Fig. 4 at 1 Hz": {
+        "mode": "torque_sine",
+        "frequency_hz": 1.0,
+        "amplitude_nm": 10.0,
+        "k_tau_per_s": 40.0,
+        "kp_ma_per_nm": 1.5,
+    },
+    "Fig. 4 at 5 Hz": {
+        "mode": "torque_sine",
+        "frequency_hz": 5.0,
+        "amplitude_nm": 10.0,
+        "k_tau_per_s": 40.0,
+        "kp_ma_per_nm": 1.5,
+    },
+    "Ideal valve, 5 Hz": {"mode": "torque_sine", "frequency_hz": 5.0, "valve_dynamics": False, "current_limit": False},
+    "Five poses, Slotine-Li": {"mode": "trajectory", "outer": "slotine_li"},
+    "Five poses, computed torque": {"mode": "trajectory", "outer": "computed_torque"},
+    "Press 50 N": {"mode": "hybrid_force", "force_n": 50.0},
+    "Press 220 N": {"mode": "hybrid_force", "force_n": 220.0},
+}
+
+
+def checked(s: Settings, **changes) -> Settings:
+    """``s`` with ``changes``, each range-checked; raises ValueError naming the field."""
+    for key, value in changes.items():
+        if key not in Settings.__dataclass_fields__:
+            raise ValueError(f"unknown setting {key!r}")
+        if key in RANGES:
+            lo, hi = RANGES[key]
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and lo <= value <= hi
+            ):
+                raise ValueError(f"{key} = {value!r} outside {lo}..{hi}")
+            if key in INTEGER_SETTINGS and not isinstance(value, int):
+                raise ValueError(f"{key} = {value!r}: a whole number")
+        elif key == "mode" and value not in MODES:
+            raise ValueError(f"mode = {value!r}: one of {', '.join(MODES)}")
+        elif key == "outer" and value not in OUTER:
+            raise ValueError(f"outer = {value!r}: one of {', '.join(OUTER)}")
+        elif key in ("valve_dynamics", "current_limit", "friction") and not isinstance(value, bool):
+            raise ValueError(f"{key} = {value!r}: true or false")
+    return replace(s, **changes)
