@@ -20,15 +20,18 @@ from viser.extras import ViserUrdf
 
 from lab.dashboard.diagnose_panel import DiagnosePanel
 from lab.dashboard.engine import DISPLAY_SECONDS, Engine
+from lab.dashboard.render import PLOT_STRIDE, FrameClock, JointPoser, Pace, PressureBars, process_usage
 from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, Settings
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 
-DISPLAY_HZ = 30.0
 STEP_PERIOD_S = 0.005
 MAX_CATCH_UP_S = 0.3  #: a session that falls behind more than this skips ahead instead of racing
 FORCE_ARROW_M_PER_N = 0.002
+#: the force arrows' colours: command black, F/T sensor blue, estimate from pressures orange
+FORCE_COLOURS = np.array([[[0, 0, 0]] * 2, [[30, 100, 220]] * 2, [[240, 130, 20]] * 2], dtype=np.uint8)
+SUMMARY_EVERY_S = 30.0  #: the server prints a one-line summary this often
 MODE_LABELS = {
     "torque_sine": "Torque sine (arm held)",
     "trajectory": "Five-pose trajectory",
@@ -56,6 +59,7 @@ class SessionView:
         self.paused = False
         self._credit = 0.0
         self.diverged = 0
+        self.pace = Pace()
         self._build_scene(urdf)
         self._build_gui()
         self._on_mode_change()
@@ -71,15 +75,8 @@ class SessionView:
         self._trace: list[np.ndarray] = []
         self.ref_marker = sc.add_icosphere("/reference", radius=0.012, color=(20, 160, 60))
         self.forces = sc.add_line_segments("/forces", points=np.zeros((3, 2, 3)), colors=np.zeros((3, 2, 3)), thickness=0.006)
-        self.bars = []
-        for j in range(3):
-            for k, colour in enumerate(((40, 90, 220), (220, 60, 50))):
-                y = -0.25 + 0.1 * j + 0.035 * k
-                self.bars.append(
-                    sc.add_box(
-                        f"/pressure/j{j + 1}{'ab'[k]}", color=colour, dimensions=(0.03, 0.03, 0.01), position=(-0.35, y, 0.005)
-                    )
-                )
+        self.poser = JointPoser(self.urdf, urdf)
+        self.bars = PressureBars(sc)
         self.client.camera.position = (1.25, -1.05, 0.85)
         self.client.camera.look_at = (0.25, 0.0, 0.3)
 
@@ -350,80 +347,91 @@ class SessionView:
                     "The simulation diverged and was reset", f"{err}. Try a smaller gain.", color="red", auto_close_seconds=10.0
                 )
 
-    def render(self) -> None:
-        """Push the display: arm pose, plots, numbers, arrows and bars."""
+    def render(self, plots: bool = True) -> None:
+        """Push one frame in one batch: the joint rotations, the pressure bars, the tip trace,
+        marker and arrows; with ``plots``, the mode's plot and the pressure plot (every
+        PLOT_STRIDE-th display row, views of the engine's rings) and the status line over the
+        numbers. Hidden elements are left alone; viser drops values that did not change."""
         with self.lock:
             e = self.engine
             ch = e.channels[0]
             if len(ch.display) < 2:
                 return
-            t = ch.series("t")
-            t = t - t[-1]  # seconds before now: a fixed window, whatever the run's time
-            q = e.joint_angles()
             mode = e.settings.mode
-            pa = [ch.series(f"pa{j}") / 1e3 for j in (1, 2, 3)]
-            pb = [ch.series(f"pb{j}") / 1e3 for j in (1, 2, 3)]
-            torque = e.torque_errors() if mode == "torque_sine" else {}
-            track = e.tracking_errors_deg() if mode in ("trajectory", "hold") else []
-            forces = e.forces_n()
-            if mode == "torque_sine":
-                j = e.settings.joint
-                cyl = e.params.cylinders[j - 1]
-                ra = cyl.pulley_radius_m * cyl.area_m2
-                ref = ch.series(f"tau_ref{j}")
-                tn = ra * (ch.series(f"pa{j}") - ch.series(f"pb{j}"))
-                p = e.channels[1]
-                n = min(len(p.display), len(t))
-                tp = ra * (p.series(f"pa{j}") - p.series(f"pb{j}"))[-n:]
-                torque_data = (t[-n:], ref[-n:], tn[-n:], tp, (tn - ref)[-n:], tp - ref[-n:])
-            elif mode in ("trajectory", "hold"):
-                track_data = (t, *(np.degrees(ch.series(f"q{j}") - ch.series(f"q_ref{j}")) for j in (1, 2, 3)))
-            else:
-                fz = -ch.series("fz")
-                force_data = (t, -ch.series("fz_ref"), fz)
-                est = -np.array(ch.derived_values)[-len(t) :]
+            q = e.joint_angles()
+            self.pace.sample(time.perf_counter(), e.t, ch.sim)
+            newest = ch.display.view()[-1]
+            p_pa = [newest[ch.index[f"p{c}{j}"]] for j in (1, 2, 3) for c in "ab"]
+            arm_moves = mode != "torque_sine"
+            tip_now = e.arm.tip_position(q) if arm_moves else None
+            if arm_moves and mode != "hybrid_force":
+                tip_ref = e.arm.tip_position([ch.last[ch.index[f"q_ref{j}"]] for j in (1, 2, 3)])
+            elif arm_moves:
                 tip_ref = np.array([ch.last[ch.index[k]] for k in ("x_ref", "y_ref", "z_ref")])
-            tip_now = e.arm.tip_position(q)
-        self.urdf.update_cfg(q)
-        self.plot_pressure.data = (t, pa[0], pb[0], pa[1], pb[1], pa[2], pb[2])
+            forces = e.forces_n()
+            if plots:
+                rows = ch.display.every(PLOT_STRIDE)
+                col = {name: rows[:, k] for name, k in ch.index.items()}
+                t = col["t"] - col["t"][-1]  # seconds before now: a fixed window, whatever the run's time
+                pressure = (t, *(col[f"p{c}{j}"] / 1e3 for j in (1, 2, 3) for c in "ab"))
+                numbers, mode_plot = self._numbers_and_plot(mode, ch, col, t, forces)
+                numbers = self.pace.line(e.t, self.paused, e.settings.speed) + "\n\n" + numbers
+        with self.client.atomic():
+            self.poser.set(q)
+            self.bars.show(p_pa)
+            self.trace.visible = self.ref_marker.visible = arm_moves
+            if arm_moves:
+                self._trace = (self._trace + [tip_now])[-90:]
+                if len(self._trace) >= 2:
+                    self.trace.points = np.array(self._trace)
+                self.ref_marker.position = tuple(float(v) for v in tip_ref)
+            self.forces.visible = bool(forces)
+            if forces:
+                # each force on the table drawn as a segment ending at the tip, from above: it pushes down
+                self.forces.points = np.array(
+                    [[tip_now - FORCE_ARROW_M_PER_N * forces[k], tip_now] for k in ("command", "sensor", "estimate")]
+                )
+                self.forces.colors = FORCE_COLOURS
+            if plots:
+                self.plot_pressure.data = pressure
+                if mode_plot is not None:
+                    mode_plot[0].data = mode_plot[1]
+                self.numbers.content = numbers
+
+    def _numbers_and_plot(self, mode: str, ch, col: dict, t: np.ndarray, forces: dict) -> tuple[str, tuple | None]:
+        """The numbers' markdown and (the mode's plot, its columns), from the plots' rows ``col``."""
+        e = self.engine
         if mode == "torque_sine":
-            self.plot_torque.data = torque_data
+            j = e.settings.joint
+            cyl = e.params.cylinders[j - 1]
+            ra = cyl.pulley_radius_m * cyl.area_m2
+            other = e.channels[1].display.every(PLOT_STRIDE)
+            n = min(len(other), len(t))
+            ref = col[f"tau_ref{j}"][-n:]
+            tn = ra * (col[f"pa{j}"] - col[f"pb{j}"])[-n:]
+            tp = ra * (other[-n:, ch.index[f"pa{j}"]] - other[-n:, ch.index[f"pb{j}"]])
             rows = [
                 f"| {name} | {rms:.2f} | {peak:.2f} | {100 * peak / max(e.settings.amplitude_nm, 1e-9):.0f} % |"
-                for name, (rms, peak) in torque.items()
+                for name, (rms, peak) in e.torque_errors().items()
             ]
-            self.numbers.content = (
-                "| torque law | RMS error [N·m] | peak [N·m] | peak / amplitude |\n|---|---|---|---|\n" + "\n".join(rows)
-            )
-        elif mode in ("trajectory", "hold"):
-            self.plot_track.data = track_data
-            self.numbers.content = "**RMS tracking error, last 2 s:** " + ", ".join(
-                f"J{j + 1} {v:.2f}°" for j, v in enumerate(track)
-            )
-        else:
-            self.plot_force.data = (*force_data, est)
-            self.numbers.content = (
-                f"**Normal force:** command {-forces['command'][2]:.0f} N · sensor {-forces['sensor'][2]:.1f} N · "
-                f"estimate from pressures {-forces['estimate'][2]:.1f} N"
-            )
-            self.ref_marker.position = tuple(tip_ref)
+            text = "| torque law | RMS error [N·m] | peak [N·m] | peak / amplitude |\n|---|---|---|---|\n" + "\n".join(rows)
+            return text, (self.plot_torque, (t[-n:], ref, tn, tp, tn - ref, tp - ref))
         if mode in ("trajectory", "hold"):
-            self.ref_marker.position = tuple(e.arm.tip_position([ch.last[ch.index[f"q_ref{j}"]] for j in (1, 2, 3)]))
-        self.ref_marker.visible = mode != "torque_sine"
-        self._trace = (self._trace + [tip_now])[-90:]
-        if len(self._trace) >= 2:
-            self.trace.points = np.array(self._trace)
-        if forces:
-            # each force on the table drawn as a segment ending at the tip, from above: it pushes down
-            segs = np.array([[tip_now - FORCE_ARROW_M_PER_N * forces[k], tip_now] for k in ("command", "sensor", "estimate")])
-            self.forces.points = segs
-            self.forces.colors = np.array([[[0, 0, 0]] * 2, [[30, 100, 220]] * 2, [[240, 130, 20]] * 2], dtype=np.uint8)
-        self.forces.visible = bool(forces)
-        for k, bar in enumerate(self.bars):
-            p_kpa = (pa if k % 2 == 0 else pb)[k // 2][-1]
-            h = max(0.002, 0.3 * (p_kpa - 101.325) / (790.825 - 101.325))  # 0.3 m at the nominal supply
-            bar.scale = (1.0, 1.0, h / 0.01)
-            bar.position = (-0.35, -0.25 + 0.1 * (k // 2) + 0.035 * (k % 2), h / 2)
+            track = (t, *(np.degrees(col[f"q{j}"] - col[f"q_ref{j}"]) for j in (1, 2, 3)))
+            text = "**RMS tracking error, last 2 s:** " + ", ".join(
+                f"J{j + 1} {v:.2f}°" for j, v in enumerate(e.tracking_errors_deg())
+            )
+            return text, (self.plot_track, track)
+        est = -ch.derived_values.every(PLOT_STRIDE)[-len(t) :, 0]
+        n = min(len(est), len(t))
+        force = (t[-n:], -col["fz_ref"][-n:], -col["fz"][-n:], est[-n:])
+        if not forces:
+            return "", (self.plot_force, force)
+        text = (
+            f"**Normal force:** command {-forces['command'][2]:.0f} N · sensor {-forces['sensor'][2]:.1f} N · "
+            f"estimate from pressures {-forces['estimate'][2]:.1f} N"
+        )
+        return text, (self.plot_force, force)
 
 
 class LabServer:
@@ -438,6 +446,7 @@ class LabServer:
         self.sessions: dict[int, SessionView] = {}
         self._lock = threading.Lock()
         self._running = True
+        self.summary_every_s = SUMMARY_EVERY_S
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self.thread = threading.Thread(target=self._loop, name="lab-sim", daemon=True)
@@ -463,33 +472,59 @@ class LabServer:
             view.diagnose.close()
 
     def _loop(self) -> None:
+        """Step every session each pass (at most STEP_PERIOD_S apart), then draw the sessions whose
+        frame is due (FrameClock: staggered, slower under load); a summary line every
+        ``summary_every_s``."""
+        clock = self.clock = FrameClock()
         last = time.perf_counter()
-        next_render = last
+        usage_at = (last, *process_usage())  # (wall, CPU s, RSS MB) at the last summary
         while self._running:
             now = time.perf_counter()
             dt, last = now - last, now
             with self._lock:
-                views = list(self.sessions.values())
-            for view in views:
+                sessions = dict(self.sessions)
+            for view in sessions.values():
                 if view.client.client_id not in self.sessions:
                     continue  # its tab closed meanwhile
                 try:
                     view.tick(dt)
                 except Exception:  # one session's failure never takes the server down
                     traceback.print_exc()
-            if now >= next_render:
-                started = time.perf_counter()
-                for view in views:
-                    if view.client.client_id not in self.sessions:
-                        continue
-                    try:
-                        view.render()
-                    except Exception:
-                        traceback.print_exc()
-                # under load the display slows down rather than the simulations: rendering
-                # takes at most a third of the loop (30 Hz when there is room)
-                next_render = now + max(1.0 / DISPLAY_HZ, 3.0 * (time.perf_counter() - started))
-            time.sleep(max(0.0, STEP_PERIOD_S - (time.perf_counter() - now)))
+            drawn_until = time.perf_counter() + STEP_PERIOD_S  # draw for at most one period a pass
+            for cid, plots in clock.due(sessions.keys(), now):
+                if time.perf_counter() > drawn_until:
+                    break  # the rest stay due and go first in the next pass
+                view = sessions[cid]
+                if cid not in self.sessions:
+                    continue
+                try:
+                    view.render(plots)
+                except Exception:
+                    traceback.print_exc()
+                clock.drawn(cid, now, plots)
+            busy = time.perf_counter() - now
+            clock.account(busy, dt)
+            if now - usage_at[0] >= self.summary_every_s:
+                usage_at = self._summary(sessions, usage_at)
+            time.sleep(max(0.0, STEP_PERIOD_S - busy))
+
+    def _summary(self, sessions: dict, since: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Print one line: sessions by mode, the worst real-time ratio, display rate, CPU, RSS."""
+        wall, cpu, rss_mb = time.perf_counter(), *process_usage()
+        modes: dict[str, int] = {}
+        for view in sessions.values():
+            modes[view.engine.settings.mode] = modes.get(view.engine.settings.mode, 0) + 1
+        ratios = [r for r in (v.pace.ratio() for v in sessions.values() if not v.paused) if r is not None]
+        parts = [f"lab: {len(sessions)} session{'' if len(sessions) == 1 else 's'}"]
+        if modes:
+            parts[0] += " (" + ", ".join(f"{k} {n}" for k, n in sorted(modes.items())) + ")"
+        if ratios:
+            parts.append(f"worst {min(ratios):.3f}× real time")
+        parts.append(f"display {self.clock.hz:.0f} Hz")
+        parts.append(f"CPU {100 * (cpu - since[1]) / max(wall - since[0], 1e-9):.0f} % of a core")
+        parts.append(f"RSS {rss_mb:.0f} MB")
+        print(", ".join(parts), flush=True)
+        return wall, cpu, rss_mb
 
     def stop(self) -> None:
         self._running = False
@@ -504,12 +539,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 for a classroom)")
     ap.add_argument("--port", type=int, default=8080, help="port (default 8080)")
     ap.add_argument("--max-sessions", type=int, default=12, help="how many browser tabs may run at once (default 12)")
+    ap.add_argument(
+        "--summary-every", type=float, default=SUMMARY_EVERY_S, metavar="S", help="a load summary line every S s (default 30)"
+    )
     args = ap.parse_args(argv)
     if not 1 <= args.port <= 65535:
         ap.error(f"--port {args.port}: must be 1..65535")
     if args.max_sessions < 1:
         ap.error(f"--max-sessions {args.max_sessions}: must be at least 1")
+    if not args.summary_every > 0:
+        ap.error(f"--summary-every {args.summary_every}: must be positive")
     lab = LabServer(args.host, args.port, args.max_sessions)
+    lab.summary_every_s = args.summary_every
     shown = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
     print(f"pneumatic-lab dashboard at http://{shown}:{args.port} (bound to {args.host}); Ctrl-C stops it", flush=True)
     try:

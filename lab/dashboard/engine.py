@@ -28,6 +28,7 @@ from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
 from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
 from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque, measured_torque_nm
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
+from lab.dashboard.ring import Ring
 from lab.dashboard.settings import RANGES, REBUILD, Settings, checked
 from lab.logs import write_run
 from lab.model.arm import ArmModel
@@ -52,15 +53,13 @@ class Channel:
         self.names = MEASURED_COLUMNS + ref_names
         self.index = {n: k for k, n in enumerate(self.names)}
         rate = sim.rate_hz
-        self.display: deque[list[float]] = deque(maxlen=int(DISPLAY_SECONDS * rate / DISPLAY_EVERY))
+        self.display = Ring(int(DISPLAY_SECONDS * rate / DISPLAY_EVERY), len(self.names))  #: the plots' rows
         self.record: deque[list[float]] = deque(maxlen=int(RECORD_SECONDS * rate))
         self.last: list[float] | None = None
         #: ``derived(row, sim) -> float`` adds one value per display row (the hybrid's force estimate)
         self.derived = None
-        self.derived_values: deque[float] = deque(maxlen=self.display.maxlen)
+        self.derived_values = Ring(self.display.capacity, 1)
         self.last_estimate: np.ndarray | None = None
-        self._array_n = -1
-        self._array = np.zeros((0, len(self.names)))
 
     def step(self) -> None:
         # a tuple of floats: the garbage collector stops tracking it, so the 20 s record
@@ -74,11 +73,8 @@ class Channel:
         self.last = row
 
     def display_array(self) -> np.ndarray:
-        """The display rows as one array (rows x columns), converted once per new row."""
-        if self._array_n != self.sim.n:
-            self._array = np.array(self.display, dtype=float).reshape(len(self.display), len(self.names))
-            self._array_n = self.sim.n
-        return self._array
+        """The display rows (rows x columns): a view of the ring, not a copy."""
+        return self.display.view()
 
     def series(self, name: str) -> np.ndarray:
         return self.display_array()[:, self.index[name]]
