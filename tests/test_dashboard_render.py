@@ -161,7 +161,7 @@ def test_the_frame_clock_backs_off_under_load_and_recovers():
         clock.account(0.001, 0.005)
     assert clock.hz == clock.max_hz
     clock.account(0.2, 0.2)  # one pass that made the simulations step in a lump
-    assert clock.hz == clock.max_hz / 2
+    assert clock.hz == 0.75 * clock.max_hz
 
 
 # --- the status line and the summary, over real sockets ------------------------------------------

@@ -28,7 +28,7 @@ MIN_HZ = 2.0  #: the lowest it goes under load (the status line still changes ev
 PLOT_HZ = 12.0  #: plots are redrawn at most this often [Hz]
 PLOT_STRIDE = 2  #: plots carry every 2nd display row: 250 points for the 5 s window at 100 Hz
 BUSY_HIGH, BUSY_LOW = 0.75, 0.5  #: the loop's busy fraction above which the rate drops, below which it climbs
-LAG_S = 0.1  #: a loop pass longer than this lowers the rate at once (the simulations step in lumps)
+LAG_S = 0.1  #: a loop pass that works longer than this lowers the rate at once (the simulations step in lumps)
 P_ATM_PA, P_FULL_PA = 101325.0, 790825.0  #: a bar is empty at atmosphere and BAR_FULL_M tall at 100 psig
 BAR_FULL_M, BAR_MIN_M, BAR_SIDE_M = 0.3, 0.002, 0.03
 
@@ -155,7 +155,7 @@ class FrameClock:
 
     The loop reports each pass's busy time (stepping + drawing) with :meth:`account`; once a second
     the rate falls by a quarter if the loop was busy more than BUSY_HIGH of the time, and climbs by
-    a fifth below BUSY_LOW. A pass longer than LAG_S halves it at once. So under load the display
+    a fifth below BUSY_LOW. A pass that worked longer than LAG_S lowers it at once. So under load the display
     slows down first and the simulations keep their time.
     """
 
@@ -197,8 +197,8 @@ class FrameClock:
 
     def account(self, busy_s: float, wall_s: float) -> None:
         """One loop pass: ``busy_s`` of work in ``wall_s`` of wall time."""
-        if wall_s > LAG_S:
-            self.hz = max(self.min_hz, 0.5 * self.hz)
+        if busy_s > LAG_S:
+            self.hz = max(self.min_hz, 0.75 * self.hz)
             self._busy_s = self._wall_s = 0.0
             return
         self._busy_s += busy_s

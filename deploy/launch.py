@@ -1,0 +1,202 @@
+"""Run the lab for a class: N ``server.py`` processes on consecutive ports and nginx in front.
+
+    python deploy/launch.py --processes 3 --port 8080                 # one machine, one address
+    python deploy/launch.py --processes 3 --no-nginx --host 0.0.0.0   # an extra machine's processes
+    python deploy/launch.py --processes 3 --remote 10.0.0.12:8101-8103 --port 8080   # and the front
+
+Every process is ``python server.py --host HOST --port P --max-sessions M`` (P = --backend-port,
++1, ...); nginx runs as the calling user from a generated config (deploy/nginx.conf.template)
+in ``--prefix`` (default: a temporary directory), listens on --port and spreads new tabs over
+the processes with fewest open tabs (least connections; websockets proxied). Each process's
+output is echoed with its address in front; Ctrl-C (or SIGTERM) stops everything. Arguments
+after ``--`` go to every server.py (e.g. ``-- --summary-every 10``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+TEMPLATE = HERE / "nginx.conf.template"
+NGINX_CANDIDATES = ("nginx", "/usr/sbin/nginx")
+
+
+def find_nginx(given: str | None = None) -> str | None:
+    for name in (given,) if given else NGINX_CANDIDATES:
+        path = shutil.which(name) or (name if os.access(name, os.X_OK) else None)
+        if path:
+            return path
+    return None
+
+
+def parse_remote(spec: str) -> list[str]:
+    """``HOST:PORT`` or ``HOST:FIRST-LAST`` -> ["HOST:PORT", ...]."""
+    host, sep, ports = spec.rpartition(":")
+    try:
+        first, _, last = ports.partition("-")
+        lo, hi = int(first), int(last or first)
+    except ValueError:
+        lo = hi = -1
+    if not sep or not host or not 1 <= lo <= hi <= 65535:
+        raise ValueError(f"--remote {spec}: expected HOST:PORT or HOST:FIRST-LAST")
+    return [f"{host}:{p}" for p in range(lo, hi + 1)]
+
+
+def render_config(listen: str, upstreams: list[str], prefix: Path) -> str:
+    """The nginx config for ``upstreams`` ("host:port") behind ``listen``, writing under ``prefix``."""
+    if not upstreams:
+        raise ValueError("no server.py process to put behind nginx")
+    lines = "\n".join(f"        server {u} max_fails=1 fail_timeout=5s;" for u in upstreams)
+    text = TEMPLATE.read_text()
+    for key, value in (("@@UPSTREAMS@@", lines), ("@@LISTEN@@", listen), ("@@PREFIX@@", str(prefix))):
+        text = text.replace(key, value)
+    return text
+
+
+def wait_http(url: str, proc: subprocess.Popen | None, timeout_s: float, what: str) -> None:
+    """Until ``url`` answers 200 (an HTTP GET: a bare TCP probe makes the websocket server log errors)."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"{what} exited with status {proc.returncode}")
+        try:
+            with urllib.request.urlopen(url, timeout=2.0) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            pass
+        if time.monotonic() > t_end:
+            raise RuntimeError(f"{what} did not answer on {url} within {timeout_s:.0f} s")
+        time.sleep(0.2)
+
+
+def _echo(proc: subprocess.Popen, tag: str) -> None:
+    for line in proc.stdout:
+        sys.stdout.write(f"[{tag}] {line}")
+        sys.stdout.flush()
+
+
+class Cluster:
+    """The processes this launcher started; ``stop()`` ends them, nginx last."""
+
+    def __init__(self) -> None:
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, tag: str, cmd: list[str], **kw) -> subprocess.Popen:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
+        self.procs.append((tag, proc))
+        threading.Thread(target=_echo, args=(proc, tag), daemon=True).start()
+        return proc
+
+    def stop(self) -> None:
+        for _, p in reversed(self.procs):
+            if p.poll() is None:
+                p.terminate()
+        for _, p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    extra: list[str] = []
+    if "--" in argv:
+        k = argv.index("--")
+        argv, extra = argv[:k], argv[k + 1 :]
+    ap = argparse.ArgumentParser(prog="python deploy/launch.py", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--processes", type=int, default=2, help="server.py processes on this machine (default 2)")
+    ap.add_argument("--backend-port", type=int, default=8101, help="the first process's port; the others follow (default 8101)")
+    ap.add_argument(
+        "--host", default="127.0.0.1", help="address the processes bind (0.0.0.0 when another machine's nginx uses them)"
+    )
+    ap.add_argument("--max-sessions", type=int, default=12, help="seats per process (default 12)")
+    ap.add_argument("--port", default="8080", help="nginx's listen address: PORT or ADDRESS:PORT (default 8080)")
+    ap.add_argument("--remote", action="append", default=[], metavar="HOST:PORT[-LAST]", help="processes on other machines")
+    ap.add_argument("--no-nginx", action="store_true", help="only the processes (for a machine behind another's nginx)")
+    ap.add_argument("--prefix", default=None, help="nginx's directory (config, logs, temp files); default: a new temp dir")
+    ap.add_argument("--nginx", default=None, help="the nginx binary (default: nginx on PATH, else /usr/sbin/nginx)")
+    args = ap.parse_args(argv)
+    if args.processes < 0 or (args.processes == 0 and not args.remote):
+        ap.error(f"--processes {args.processes}: at least 1 (or 0 with --remote)")
+    if not 1 <= args.backend_port <= 65535 - max(args.processes - 1, 0):
+        ap.error(f"--backend-port {args.backend_port}: the ports {args.backend_port}.. must lie in 1..65535")
+    try:
+        remotes = [u for spec in args.remote for u in parse_remote(spec)]
+    except ValueError as e:
+        ap.error(str(e))
+    nginx = None if args.no_nginx else find_nginx(args.nginx)
+    if not args.no_nginx and nginx is None:
+        ap.error("nginx not found (Debian: apt-get install nginx); --nginx PATH to give it")
+
+    cluster = Cluster()
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        local = []
+        for k in range(args.processes):
+            port = args.backend_port + k
+            cmd = [sys.executable, "-u", str(REPO / "server.py"), "--host", args.host, "--port", str(port)]
+            cmd += ["--max-sessions", str(args.max_sessions), *extra]
+            tag = f"{args.host}:{port}"
+            local.append((tag, cluster.start(tag, cmd, cwd=REPO)))
+        near = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
+        for tag, proc in local:
+            wait_http(f"http://{near}:{tag.rsplit(':', 1)[1]}/", proc, 120.0, f"server.py on {tag}")
+        upstreams = [f"{near}:{t.rsplit(':', 1)[1]}" for t, _ in local] + remotes
+        if nginx is not None:
+            prefix = Path(args.prefix) if args.prefix else Path(tempfile.mkdtemp(prefix="pneumatic-lab-nginx-"))
+            (prefix / "tmp").mkdir(parents=True, exist_ok=True)
+            conf = prefix / "nginx.conf"
+            conf.write_text(render_config(args.port, upstreams, prefix.resolve()))
+            check = subprocess.run(
+                [nginx, "-t", "-q", "-p", str(prefix), "-c", str(conf), "-e", str(prefix / "error.log")],
+                capture_output=True,
+                text=True,
+            )
+            if check.returncode != 0:
+                raise RuntimeError(f"nginx rejects {conf}: {check.stderr.strip()}")
+            front = cluster.start(
+                "nginx", [nginx, "-p", str(prefix), "-c", str(conf), "-e", str(prefix / "error.log"), "-g", "daemon off;"]
+            )
+            listen = args.port if ":" in args.port else f"127.0.0.1:{args.port}"
+            wait_http(f"http://{listen}/", front, 30.0, "nginx")
+            print(
+                f"pneumatic-lab for a class at http://{listen.replace('0.0.0.0', 'localhost')} : nginx ({conf}) in front of "
+                f"{len(upstreams)} processes ({', '.join(upstreams)}), {args.max_sessions} seats each; Ctrl-C stops it",
+                flush=True,
+            )
+        else:
+            print(f"pneumatic-lab processes ready: {', '.join(upstreams)}; Ctrl-C stops them", flush=True)
+        while all(p.poll() is None for _, p in cluster.procs):
+            time.sleep(0.5)
+        gone = [f"{t} (status {p.returncode})" for t, p in cluster.procs if p.poll() is not None]
+        print(f"stopping: {', '.join(gone)} exited", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    except RuntimeError as e:
+        print(f"deploy/launch.py: {e}", file=sys.stderr, flush=True)
+        return 1
+    finally:
+        cluster.stop()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
