@@ -89,6 +89,18 @@ FULL_BUFFERS_S = 25.0  #: ... and the time before each session's 20 s record buf
 WINDOW_S = 5.0  #: the worst-window ratio is over windows this long
 CLEAN_PCT = 25.0  #: a sampling interval is "clean" when other processes used less than this (% of a core)
 STALL_S = 0.1  #: sim time between two renders beyond this means a loop pass near the server's 0.1 s catch-up limit
+#: ``--mix`` names -> modes
+MIX = {"torque": "torque_sine", "trajectory": "trajectory", "hybrid": "hybrid_force", "hold": "hold"}
+PROBE_EVERY_S = 4.0  #: a latency probe (a slider moved) every this many seconds per session
+#: the slider each mode's probe moves (its label's start), its two values, the plot that shows it (title's start) and the
+#: column: in torque_sine the amplitude 10 <-> 0 N m (the desired torque's new rows are exactly 0 or not), in hybrid_force
+#: the force 50 <-> 60 N (the command column's new rows equal it after the ramp); the trajectory has no plotted value that
+#: follows a slider at once
+PROBES = {
+    "torque_sine": ("Sine amplitude", (0.0, 10.0), "Torque", 1),
+    "hybrid_force": ("Normal force", (60.0, 50.0), "Normal force", 1),
+}
+PROBE_LOST_S = 5.0  #: a probe not seen on the plot within this long counts as lost
 
 
 # --- the page ------------------------------------------------------------------------------
@@ -140,6 +152,12 @@ class PageClient:
     _resets_seen: int = 0
     _max_span: float = 0.0  #: the longest plot window seen [s]
     camera: list = field(default_factory=lambda: [(1.25, -1.05, 0.85), (0.25, 0.0, 0.3)])
+    sliders: dict[str, str] = field(default_factory=dict)  #: slider label -> uuid
+    probe: tuple[float, float] | None = None  #: (wall time sent, value) of the latency probe in flight
+    probe_next: float | None = None  #: when to send the next probe
+    probes_sent: int = 0
+    probes_lost: int = 0
+    latencies: list[tuple[float, float]] = field(default_factory=list)  #: (wall time seen, slider -> plot latency [s])
     ws: object = None
     _zstd: zstandard.ZstdDecompressor = field(default_factory=zstandard.ZstdDecompressor)
 
@@ -175,6 +193,9 @@ class PageClient:
                     reply = self.handle_frame(raw, now)
                     if reply:
                         await ws.send(reply)
+                    probe = self.next_probe(now)
+                    if probe:
+                        await ws.send(probe)
                     if self.experiment and not self.mode_sent and self.started:
                         self.mode_sent = True
                         if self.mode != "torque_sine":
@@ -222,6 +243,13 @@ class PageClient:
                 elif upd.get("visible") is True and self.mode_sent and not self.mode_confirmed:
                     if self.plots.get(m["uuid"], "").startswith(MODE_PLOT[self.mode]):
                         self.mode_confirmed = True
+                elif self.probe is not None and "data" in upd and self.plots.get(m["uuid"], "").startswith(PROBES[self.mode][2]):
+                    col = _array(raw, upd["data"][PROBES[self.mode][3]], offsets, inner["binaryBufferLengths"])
+                    if col is not None and len(col) and self._probe_seen(float(col[-1])):
+                        self.latencies.append((now, now - self.probe[0]))
+                        self.probe = None
+            elif kind == "GuiSliderMessage":
+                self.sliders[m["props"].get("label") or ""] = m["uuid"]
             elif kind == "GuiUplotMessage":
                 title = m["props"].get("title") or ""
                 self.plots[m["uuid"]] = title
@@ -238,6 +266,33 @@ class PageClient:
             elif kind == "SetCameraLookAtMessage":
                 self.camera[1], camera_moved = tuple(m["look_at"]), True
         return camera_message(*self.camera) if camera_moved else None
+
+    def next_probe(self, now: float) -> bytes | None:
+        """A slider move when this session's next latency probe is due (after its mode runs)."""
+        if self.probe is not None and now - self.probe[0] > PROBE_LOST_S:
+            self.probes_lost, self.probe = self.probes_lost + 1, None
+        if self.mode not in PROBES or not self.mode_confirmed or self.probe is not None:
+            return None
+        if self.probe_next is None:  # sessions' probes spread over the period
+            self.probe_next = now + PROBE_EVERY_S * (1.0 + (0.618034 * self.index) % 1.0)
+            return None
+        if now < self.probe_next:
+            return None
+        label, values, _, _ = PROBES[self.mode]
+        uuid = next((u for lab, u in self.sliders.items() if lab.startswith(label)), None)
+        if uuid is None:
+            return None
+        value = values[self.probes_sent % 2]
+        self.probes_sent += 1
+        self.probe, self.probe_next = (now, value), now + PROBE_EVERY_S
+        return msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
+
+    def _probe_seen(self, newest: float) -> bool:
+        """Whether the newest plotted value shows the probe's slider value."""
+        value = self.probe[1]
+        if self.mode == "torque_sine":  # amplitude 0: the desired torque is exactly 0, else (almost surely) not
+            return (newest == 0.0) == (value == 0.0)
+        return abs(newest - value) < 1e-6  # the hybrid's command [N], after its 1 s ramp
 
     def _see_plot(self, t: np.ndarray, sig: np.ndarray, now: float) -> None:
         """One pressure-plot update: x column t and the P_a1, P_b1 columns as the signature."""
@@ -640,6 +695,20 @@ def summarise(n, clients, samples, names, w0, w1, connect_s, t_all, modes, prof)
                 worst.append(r)
             k += WINDOW_S
     hz = [sum(w0 <= t <= w1 for t in c.plot_updates) / dur for c in clients]
+    lat = [[d for t, d in c.latencies if w0 <= t <= w1] for c in clients]
+    all_lat = np.array([d for ls in lat for d in ls])
+    per_session = [
+        {
+            "index": c.index,
+            "mode": c.mode,
+            "ratio": r,
+            "plot_hz": h,
+            "latency_ms": (1e3 * float(np.median(ls)), 1e3 * max(ls)) if ls else None,
+            "probes": len(ls),
+            "lost": c.probes_lost,
+        }
+        for c, r, h, ls in zip(clients, ratios, hz, lat)
+    ]
     intervals = np.concatenate([np.diff([t for t in c.plot_updates if w0 <= t <= w1]) for c in clients] + [np.zeros(0)])
     jumps = sum(c.sim_jumps(w0, w1, STALL_S) for c in clients)
     a, b = samples[0], samples[-1]
@@ -707,6 +776,13 @@ def summarise(n, clients, samples, names, w0, w1, connect_s, t_all, modes, prof)
         "plot_hz_median": statistics.median(hz) if hz else 0.0,
         "plot_hz_min": min(hz) if hz else 0.0,
         "gap_p99_ms": float(1e3 * np.percentile(intervals, 99)) if len(intervals) else None,
+        "latency_ms": (
+            (float(1e3 * np.median(all_lat)), float(1e3 * np.percentile(all_lat, 95)), float(1e3 * all_lat.max()), len(all_lat))
+            if len(all_lat)
+            else None
+        ),
+        "probes_lost": sum(c.probes_lost for c in clients),
+        "per_session": per_session,
         "gap_max_ms": float(1e3 * intervals.max()) if len(intervals) else None,
         "sim_jumps": jumps,
         "rx_kb_s": sum(c.bytes for c in clients) / 1e3 / max(time.perf_counter() - t_all, 1e-9) / max(n, 1),
@@ -775,6 +851,12 @@ def print_table(rows: list[dict]) -> None:
             f"{r['sim_jumps']} renders more than {1e3 * STALL_S:.0f} ms of sim time after the previous one"
         )
         notes.append(f"all connected in {r['connect_s']:.1f} s, window {r['window_s']:.0f} s, {r['rx_kb_s']:.0f} kB/s per page")
+        if r["latency_ms"]:
+            med, p95, mx, k = r["latency_ms"]
+            notes.append(
+                f"slider -> plot latency over {k} probes: median {med:.0f} ms, p95 {p95:.0f} ms, max {mx:.0f} ms"
+                + (f" ({r['probes_lost']} probes never seen)" if r["probes_lost"] else "")
+            )
         if r["rss_fit_mb"]:
             notes.append(
                 f"RSS max {r['rss_max']:.0f} MB; growth fitted over {r['rss_fit_s']:.0f} s from {r['rss_fit_from_s']:.0f} s "
@@ -800,6 +882,15 @@ def print_table(rows: list[dict]) -> None:
             print("    minute  sim/wall min  median  server CPU  RSS MB  other CPU")
             for k, rmin, rmed, cpu, mb, oth in r["timeline"]:
                 print(f"    {k:>6}  {fmt(rmin):>12}  {fmt(rmed):>6}  {cpu:>9.0f}%  {mb:>6.0f}  {oth:>8.0f}%")
+        if r["per_session"]:
+            print("    session  mode          sim/wall  plot Hz  latency median/max [ms]  probes")
+            for p in r["per_session"]:
+                lat = f"{p['latency_ms'][0]:.0f} / {p['latency_ms'][1]:.0f}" if p["latency_ms"] else "-"
+                lost = f" ({p['lost']} lost)" if p["lost"] else ""
+                print(
+                    f"    {p['index']:>7}  {p['mode']:<12}  {fmt(p['ratio']):>8}  {p['plot_hz']:>7.1f}  {lat:>23}  "
+                    f"{p['probes']:>3}{lost}"
+                )
         if r["profile"]:
             print(f"  N={r['n']} profile (py-spy --gil):")
             print_profile(r["profile"])
@@ -816,6 +907,12 @@ def main(argv: list[str] | None = None) -> int:
         default="torque_sine",
         help="mode of the sessions, or a comma-separated list cycled over them (torque_sine, trajectory, hybrid_force, hold)",
     )
+    ap.add_argument(
+        "--mix",
+        default=None,
+        help="like --mode with short names cycled over the sessions: torque, trajectory, hybrid, hold "
+        "(--sessions 30 --mix torque,trajectory,hybrid: 10 of each)",
+    )
     ap.add_argument("--soak", type=float, default=None, metavar="SECONDS", help="one long run (600 for the 10-minute soak)")
     ap.add_argument("--soak-sessions", type=int, default=10, help="sessions in the soak (default 10)")
     ap.add_argument("--quick", action="store_true", help="smoke test: N=2 for 10 s")
@@ -829,6 +926,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--server-dir", default=str(REPO), help="where server.py is (default: this checkout)")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     args = ap.parse_args(argv)
+    if args.mix:
+        bad = [m for m in args.mix.split(",") if m.strip() not in MIX]
+        if bad:
+            ap.error(f"--mix {args.mix}: each one of {', '.join(MIX)}")
+        args.mode = ",".join(MIX[m.strip()] for m in args.mix.split(","))
     modes = [m.strip() for m in args.mode.split(",") if m.strip()]
     bad = [m for m in modes if m not in MODES]
     if bad or not modes:
