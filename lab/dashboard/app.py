@@ -394,11 +394,10 @@ class SessionView:
                 self.forces.colors = FORCE_COLOURS
             if plots:
                 self.plot_pressure.data = pressure
-                if mode_plot is not None:
-                    mode_plot[0].data = mode_plot[1]
+                mode_plot[0].data = mode_plot[1]
                 self.numbers.content = numbers
 
-    def _numbers_and_plot(self, mode: str, ch, col: dict, t: np.ndarray, forces: dict) -> tuple[str, tuple | None]:
+    def _numbers_and_plot(self, mode: str, ch, col: dict, t: np.ndarray, forces: dict) -> tuple[str, tuple]:
         """The numbers' markdown and (the mode's plot, its columns), from the plots' rows ``col``."""
         e = self.engine
         if mode == "torque_sine":
