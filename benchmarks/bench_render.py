@@ -1,7 +1,7 @@
 """What one page's frame costs the server: ms per ``SessionView.render()``, messages and bytes.
 
 One in-process ``LabServer`` (of this checkout or of ``--server-dir``), one websocket client
-that speaks viser's protocol and counts what arrives; the server's own loop is stopped after
+that speaks viser's protocol (tests/page_client.py) and counts what arrives; the server's own loop is stopped after
 the session is built, so that the script alone steps (``tick``) and draws (``render``) the
 session, frame by frame, ``--frames`` times per mode, 1/30 s apart (wall and simulated). Reported per
 mode: render time (median and p90, ms; the websocket serialisation happens in viser's thread and
@@ -14,61 +14,18 @@ without plots (the scene alone: joints, bars, trace), which the server sends bet
 from __future__ import annotations
 
 import argparse
-import contextlib
 import inspect
 import socket
 import statistics
 import sys
-import threading
 import time
 from pathlib import Path
 
-import msgspec.msgpack
-import zstandard
-
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+from page_client import PageClient  # noqa: E402  (the tests' headless page)
+
 MODES = ("torque_sine", "trajectory", "hybrid_force")
-
-
-class CountingClient:
-    """A viser client that sends one camera message (so the session starts) and counts frames."""
-
-    def __init__(self, port: int, version: str) -> None:
-        from websockets.sync.client import connect
-
-        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{version}"], max_size=None, max_queue=None)
-        self.messages = self.bytes = self.frames = 0
-        self._lock = threading.Lock()
-        threading.Thread(target=self._read, daemon=True).start()
-        camera = {
-            "type": "ViewerCameraMessage",
-            "wxyz": (1.0, 0.0, 0.0, 0.0),
-            "position": (1.25, -1.05, 0.85),
-            "fov": 1.0,
-            "near": 0.01,
-            "far": 100.0,
-            "image_height": 720,
-            "image_width": 1280,
-            "look_at": (0.25, 0.0, 0.3),
-            "up_direction": (0.0, 0.0, 1.0),
-        }
-        self.ws.send(msgspec.msgpack.encode(camera))
-
-    def _read(self) -> None:
-        dctx = zstandard.ZstdDecompressor()
-        with contextlib.suppress(Exception):
-            while True:
-                raw = self.ws.recv()
-                n_inner, n_comp = int.from_bytes(raw[0:8], "little"), int.from_bytes(raw[8:16], "little")
-                batch = msgspec.msgpack.decode(dctx.decompress(raw[16 : 16 + n_comp], max_output_size=n_inner))
-                with self._lock:
-                    self.frames += 1
-                    self.bytes += len(raw)
-                    self.messages += len(batch["messages"])
-
-    def counts(self) -> tuple[int, int, int]:
-        with self._lock:
-            return self.frames, self.messages, self.bytes
 
 
 def _free_port() -> int:
@@ -77,7 +34,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _settle(client: CountingClient, quiet_s: float = 0.3, timeout_s: float = 10.0) -> None:
+def _settle(client: PageClient, quiet_s: float = 0.3, timeout_s: float = 10.0) -> None:
     """Wait until nothing has arrived for ``quiet_s``."""
     last, t_end = client.counts(), time.monotonic() + timeout_s
     while time.monotonic() < t_end:
@@ -89,12 +46,10 @@ def _settle(client: CountingClient, quiet_s: float = 0.3, timeout_s: float = 10.
 
 
 def measure(frames: int) -> list[dict]:
-    import viser
-
     from lab.dashboard.app import LabServer
 
     lab = LabServer(port=_free_port(), max_sessions=2)
-    client = CountingClient(lab.server.get_port(), viser.__version__)
+    client = PageClient(f"ws://127.0.0.1:{lab.server.get_port()}")
     t_end = time.monotonic() + 30.0
     while not lab.sessions and time.monotonic() < t_end:
         time.sleep(0.05)
@@ -138,7 +93,7 @@ def measure(frames: int) -> list[dict]:
                     }
                 )
     finally:
-        client.ws.close()
+        client.close()
         lab.server.stop()
     return rows
 

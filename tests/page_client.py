@@ -34,6 +34,7 @@ class PageClient:
     def __init__(self, url: str) -> None:
         self.ws = connect(url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, max_queue=None, open_timeout=30)
         self.received: list[tuple[float, dict]] = []
+        self.frames = self.bytes = 0  #: websocket messages and their bytes, as they came
         self._lock = threading.Lock()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -49,6 +50,8 @@ class PageClient:
                 now = time.monotonic()
                 with self._lock:
                     self.received.extend((now, m) for m in batch["messages"])
+                    self.frames += 1
+                    self.bytes += len(raw)
 
     def send(self, message: dict) -> None:
         self.ws.send(msgspec.msgpack.encode(message))
@@ -74,6 +77,11 @@ class PageClient:
                 elif m["type"] == "GuiUpdateMessage" and "_markdown" in m["updates"]:
                     out.append((t, m["updates"]["_markdown"]))
             return out
+
+    def counts(self) -> tuple[int, int, int]:
+        """(websocket frames, messages, bytes) received so far."""
+        with self._lock:
+            return self.frames, len(self.received), self.bytes
 
     def set_value(self, uuid: str, value) -> None:
         """What the page sends when the user changes an input."""
