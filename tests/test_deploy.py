@@ -98,6 +98,17 @@ class Launched:
                     out[m["backend"]] = (int(m["n"]), m["modes"] or "")
         return out
 
+    def settled(self, predicate, timeout_s: float = 30.0) -> dict[str, tuple[int, str]]:
+        """The backends' newest summaries once every backend has printed one since now and
+        ``predicate(summaries)`` holds (or the timeout passed: the caller asserts)."""
+        mark = len(self.lines)
+        t_end = time.monotonic() + timeout_s
+        while True:
+            got = self.summaries(mark)
+            if (set(got) == set(self.backends) and predicate(got)) or time.monotonic() > t_end:
+                return got
+            time.sleep(0.2)
+
     def stop(self) -> int:
         self.proc.send_signal(signal.SIGTERM)
         try:
@@ -155,9 +166,7 @@ def test_two_pages_land_on_different_processes_isolated(tmp_path):
             _wait(lambda p=pages[-1]: p.uuid_of("GuiDropdownMessage", label="Experiment"), 60.0, "the page's controls")
             cluster.wait_line(lambda ln: SUMMARY.match(ln) and " 0 sessions" not in ln, 30.0, "a summary with a session", mark)
         # each process holds exactly one of the two sessions
-        mark = len(cluster.lines)
-        time.sleep(2.5)
-        counts = cluster.summaries(mark)
+        counts = cluster.settled(lambda got: sorted(n for n, _ in got.values()) == [1, 1])
         assert set(counts) == set(cluster.backends), counts
         assert [n for n, _ in counts.values()] == [1, 1], counts
         # both pages run: their status lines advance, through the proxied websockets
@@ -175,10 +184,9 @@ def test_two_pages_land_on_different_processes_isolated(tmp_path):
             20.0,
             "page 0's trajectory plot to show",
         )
-        mark = len(cluster.lines)
-        time.sleep(2.5)
-        counts = cluster.summaries(mark)
-        assert sorted(modes for _, modes in counts.values()) == ["torque_sine 1", "trajectory 1"], counts
+        both = ["torque_sine 1", "trajectory 1"]
+        counts = cluster.settled(lambda got: sorted(modes for _, modes in got.values()) == both)
+        assert sorted(modes for _, modes in counts.values()) == both, counts
         track_b = b.uuid_of("GuiUplotMessage", title="Joint tracking error [deg]")
         later = b.messages()[n_b:]
         assert len(later) > 10  # page 1 kept receiving its frames ...
