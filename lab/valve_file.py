@@ -15,10 +15,16 @@ Decisions on points the page leaves open (each enforced below):
 - Keys are checked strictly: an unknown key anywhere (``"exhuast"``, ``"joint1"``) is an error,
   since a typo would otherwise silently keep the datasheet's surface.
 - Joints are the strings ``"1"``, ``"2"``, ``"3"``; ``gamma`` and ``orifice_area_m2_per_ma`` are
-  optional per joint; ``gamma`` must lie in [0, 1) (h monotone on [0, 1]) and the area be > 0.
+  optional per joint; ``gamma`` must lie in (-1, 1) (exactly where h is monotone on [0, 1]) and
+  the area be > 0.
 - A path must give a positive flow where its test starts (a fill at P_atm, an exhaust at the
-  nominal supply), otherwise the controller's back-solve (MODEL.md §4.4) has no authority;
-  :func:`read_valve_file` checks this against the base parameters' pressures.
+  nominal supply), otherwise the controller's back-solve (MODEL.md §4.4) has no authority, and
+  no more than :data:`END_FLOW_TOL` of that where no air can flow (a fill at the supply, an
+  exhaust at atmosphere), otherwise the plant pushes a chamber past the supply or below
+  atmosphere; :func:`read_valve_file` checks both against the base parameters' pressures.
+- Two optional top-level entries carry what ``identify-valve`` measured, for readers, not for
+  the plant: ``validation`` (held-out misfits) and ``uncertainty`` (95 % intervals); each must be
+  an object and is kept as it is.
 - Duplicate JSON keys, ``NaN`` and ``Infinity`` are rejected, as in LOG_FORMAT.md's sidecars.
 """
 
@@ -27,8 +33,6 @@ from __future__ import annotations
 import json
 import math
 import numbers
-import os
-import secrets
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -36,6 +40,7 @@ from typing import Any
 
 from lab.errors import ParameterError
 from lab.params import N_JOINTS, Poly, RobotParams
+from lab.report_files import reject_constant, unique_keys, write_text_atomic
 
 FORMAT = "pneumatic-valve/1"
 CHAMBERS = ("a", "b")
@@ -48,6 +53,9 @@ VALVE_FIELDS = {
     ("b", "exhaust"): "exhaust_b_w",
 }
 JOINT_KEYS = (*CHAMBERS, "gamma", "orifice_area_m2_per_ma")
+EXTRA_KEYS = ("validation", "uncertainty")  #: optional top-level objects, kept as they are
+END_FLOW_TOL = 0.005  #: flow allowed where none can flow, as a share of the flow where the path starts [-]
+GAMMA_RANGE = (-1.0, 1.0)  #: open interval of gamma where h(s) is monotone on [0, 1]
 
 #: A joint's entry once checked: paths (chamber, direction) -> poly_w, gamma, area (None: absent).
 JointEntry = dict[str, Any]
@@ -55,19 +63,6 @@ JointEntry = dict[str, Any]
 
 def _is_number(x: Any) -> bool:
     return not isinstance(x, bool) and isinstance(x, numbers.Real) and math.isfinite(x)
-
-
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"duplicate key {key!r} in a JSON object")
-        out[key] = value
-    return out
-
-
-def _reject_constant(name: str) -> None:
-    raise ValueError(f"{name} is not valid JSON (JSON has no NaN or Infinity)")
 
 
 def _object(x: Any, key: str, where: str, allowed: tuple[str, ...]) -> Mapping:
@@ -91,9 +86,14 @@ def check_valve_data(doc: Any, where: str) -> dict[int, JointEntry]:
         raise ParameterError(f"{where}: missing key 'format' (expected {FORMAT!r})")
     if doc["format"] != FORMAT:
         raise ParameterError(f"{where}: key 'format' is {doc['format']!r}, expected {FORMAT!r}")
-    unknown = [k for k in doc if k not in ("format", "joints")]
+    unknown = [k for k in doc if k not in ("format", "joints", *EXTRA_KEYS)]
     if unknown:
-        raise ParameterError(f"{where}: key '{unknown[0]}' is unknown; expected 'format' and 'joints'")
+        raise ParameterError(
+            f"{where}: key '{unknown[0]}' is unknown; expected 'format', 'joints' and optionally {' and '.join(EXTRA_KEYS)}"
+        )
+    for k in EXTRA_KEYS:
+        if k in doc and not isinstance(doc[k], Mapping):
+            raise ParameterError(f"{where}: key '{k}' must be an object, got {doc[k]!r}")
     if "joints" not in doc:
         raise ParameterError(f"{where}: missing key 'joints'")
     joints = doc["joints"]
@@ -122,8 +122,8 @@ def check_valve_data(doc: Any, where: str) -> dict[int, JointEntry]:
                     )
                 paths[(ch, d)] = (float(poly[0]), float(poly[1]), float(poly[2]))
         gamma = entry.get("gamma")
-        if "gamma" in entry and not (_is_number(gamma) and 0.0 <= gamma < 1.0):
-            raise ParameterError(f"{where}: key '{base}.gamma' must be a number in [0, 1), got {gamma!r}")
+        if "gamma" in entry and not (_is_number(gamma) and GAMMA_RANGE[0] < gamma < GAMMA_RANGE[1]):
+            raise ParameterError(f"{where}: key '{base}.gamma' must be a number in (-1, 1), got {gamma!r}")
         area = entry.get("orifice_area_m2_per_ma")
         if "orifice_area_m2_per_ma" in entry and not (_is_number(area) and area > 0.0):
             raise ParameterError(
@@ -147,7 +147,7 @@ def load_valve_file(path: str | Path) -> dict[int, JointEntry]:
     except (OSError, UnicodeDecodeError) as e:
         raise ParameterError(f"{path}: cannot read: {e}") from None
     try:
-        doc = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant)
+        doc = json.loads(text, object_pairs_hook=unique_keys, parse_constant=reject_constant)
     except json.JSONDecodeError as e:
         raise ParameterError(f"{path}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except ValueError as e:
@@ -162,12 +162,19 @@ def apply_valve_data(base: RobotParams, data: Mapping[int, JointEntry], where: s
         v = valves[joint - 1]
         changes: dict[str, Any] = {}
         for (ch, d), poly in entry["paths"].items():
-            p_start = v.p_atm_pa if d == "fill" else v.p_supply_nominal_pa
+            p_start, p_end = (v.p_atm_pa, v.p_supply_nominal_pa) if d == "fill" else (v.p_supply_nominal_pa, v.p_atm_pa)
             u = poly[0] + (poly[1] + poly[2] * p_start) * p_start
             if not u > 0.0:
                 raise ParameterError(
                     f"{where}: key 'joints.{joint}.{ch}.{d}.poly_w' gives {u:.4g} W at {p_start:.0f} Pa, where a "
                     f"{d} starts: the flow there must be positive"
+                )
+            u_end = poly[0] + (poly[1] + poly[2] * p_end) * p_end
+            if u_end > END_FLOW_TOL * u:
+                beyond = "past the supply" if d == "fill" else "below atmosphere"
+                raise ParameterError(
+                    f"{where}: key 'joints.{joint}.{ch}.{d}.poly_w' gives {u_end:.4g} W at {p_end:.0f} Pa, where no air "
+                    f"can {d}: it would push a chamber {beyond} (at most {END_FLOW_TOL:.1%} of the {u:.4g} W where it starts)"
                 )
             changes[VALVE_FIELDS[(ch, d)]] = poly
         if entry.get("gamma") is not None:
@@ -185,8 +192,8 @@ def read_valve_file(path: str | Path, base: RobotParams) -> RobotParams:
     return apply_valve_data(base, load_valve_file(path), str(path))
 
 
-def valve_document(data: Mapping[int, JointEntry]) -> dict:
-    """The ``pneumatic-valve/1`` JSON object of checked ``{joint: entry}`` data."""
+def valve_document(data: Mapping[int, JointEntry], extras: Mapping | None = None) -> dict:
+    """The ``pneumatic-valve/1`` JSON object of checked ``{joint: entry}`` data (and the :data:`EXTRA_KEYS` of ``extras``)."""
     joints: dict[str, dict] = {}
     for joint, entry in sorted(data.items()):
         out: dict[str, Any] = {}
@@ -199,7 +206,26 @@ def valve_document(data: Mapping[int, JointEntry]) -> dict:
         if entry.get("orifice_area_m2_per_ma") is not None:
             out["orifice_area_m2_per_ma"] = float(entry["orifice_area_m2_per_ma"])
         joints[str(joint)] = out
-    return {"format": FORMAT, "joints": joints}
+    doc: dict[str, Any] = {"format": FORMAT, "joints": joints}
+    for k in EXTRA_KEYS:
+        if extras is not None and k in extras:
+            doc[k] = extras[k]
+    return doc
+
+
+def valve_file_text(data: Mapping, where: str) -> str:
+    """The text of a valve.json for the document ``data``, checked first (errors name ``where`` and the key)."""
+    checked = check_valve_data(data, where)
+    try:
+        return json.dumps(valve_document(checked, data), indent=2, allow_nan=False, default=_plain) + "\n"
+    except ValueError as e:
+        raise ParameterError(f"{where}: {e}") from None
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, numbers.Real):
+        return float(x)
+    raise TypeError(f"not JSON: {type(x).__name__}")
 
 
 def write_valve_file(path: str | Path, data: Mapping) -> None:
@@ -210,20 +236,7 @@ def write_valve_file(path: str | Path, data: Mapping) -> None:
     """
     path = Path(path)
     where = f"{path} (not written)"
-    checked = check_valve_data(data, where)
-    text = json.dumps(valve_document(checked), indent=2) + "\n"
+    text = valve_file_text(data, where)
     if not path.parent.is_dir():
         raise ParameterError(f"{where}: directory {path.parent} does not exist")
     write_text_atomic(path, text)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to a new temporary file beside ``path`` (mode per the umask), then move it there."""
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
-    try:
-        with open(tmp, "x", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

@@ -25,7 +25,7 @@ def objective(engine):
 
 
 def headless(out: Path):
-    from lab.identify import figure_pngs, identify
+    from lab.identify import figure_pngs, identify, validation_png
     from lab.logs import read_run, write_run
     from lab.sim import experiments as ex
 
@@ -44,6 +44,7 @@ def headless(out: Path):
     ident = identify([read_run(p) for p in paths])
     for (_caption, png), name in zip(figure_pngs(ident), ("fig2_orifice.png", "fig3_surfaces.png", "area.png"), strict=True):
         (out / name).write_bytes(png)
+    (out / "heldout.png").write_bytes(validation_png(ident)[1])  # each current predicted by a fit on the others
     # MODEL.md §8.4 check 5: x(t) = (Q-1)/(Q+bf), 90 % of the rise at 1.78 s for 6 mA into the J1 chamber
     run = read_run(out / "valve_fill_6mA.csv")
     x0 = air.p_atm_pa / air.p_supply_pa
@@ -55,6 +56,8 @@ def headless(out: Path):
     q90 = (x90 + beta_f) / (1 - x90)  # invert x = (Q-1)/(Q+bf)
     t90_closed = math.log(q90 * (1 - x0) / (1 + beta_f * x0)) / ((1 + beta_f) * a)
     fill = ident.path(1, "a", "fill")
+    held = ident.validation["joints"]["1"]["a"]["fill"]["surfaces"]["held_out_pct"]
+    g_lo, g_hi = ident.uncertainty["joints"]["1"]["gamma"]["ci95"]
     return [
         (
             "90 % of the 6 mA fill",
@@ -70,6 +73,12 @@ def headless(out: Path):
             "the surfaces (15)-(16) fit",
             max(fill.surface_by_current_pct) <= 3,
             f"{max(fill.surface_by_current_pct):.2f} % of peak",
+        ),
+        (
+            "the surfaces predict currents they were not fitted on",
+            held <= 1.0,
+            f"{held:.2f} % of peak, each current held out in turn; gamma {ident.joints[1].gamma:.3f} "
+            f"(95 % interval {g_lo:.3f} to {g_hi:.3f})",
         ),
     ]
 
@@ -95,7 +104,11 @@ LESSON = Lesson(
             "(15) with the measured P_s.",
             {"p_supply_pa": 400e3},
         ),
-        Step("Run the script `python lessons/01_air_in_a_cylinder.py --headless --out DIR` for Figs. 2-3.", {}),
+        Step(
+            "Run the script `python lessons/01_air_in_a_cylinder.py --headless --out DIR` for Figs. 2-3 and "
+            "`heldout.png`: each current predicted by surfaces fitted on the other currents, the honest test of a fit.",
+            {},
+        ),
     ),
     objective=Objective("With the supply at 450 kPa abs or less, keep the 1 Hz nonlinear peak error below 10 %.", objective),
     questions=(

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from lab import identify as ident_mod
-from lab.identify import IdentificationError, current_shape, flow_samples, identify, write_outputs
+from lab.identify import IdentificationError, current_shape, flow_samples, identify, surfaces, write_outputs
 from lab.logs import Run, read_run, write_run
 from lab.model.arm import ArmModel
 from lab.model.chamber import volumes_m3
@@ -28,6 +28,7 @@ from lab.sim import experiments as ex
 from lab.sim.effects import Effect
 from lab.sim.iso_valve import DM3_PER_S_BAR, Iso6358Valve, iso6358_ratio_factor, run_iso_valve_test
 from lab.sim.plant import Plant, PlantOptions
+from lab.valve_file import read_valve_file
 
 PARAMS = load_params()
 VALVE = PARAMS.valves[0]
@@ -152,13 +153,15 @@ def test_fill_samples_at_another_supply_land_in_the_nominal_frame(tmp_path):
     assert fit.surface_rms_pct < 3.0
 
 
-def test_samples_drop_the_end_band_and_the_edges(nominal_runs):
+def test_samples_mark_the_end_band_and_drop_the_edges(nominal_runs):
     run = nominal_runs[4]  # the 10 mA fill of chamber a
     smp = flow_samples(run, PARAMS)
     assert smp.direction == "fill" and smp.current_ma == pytest.approx(10.0, abs=0.01)
     assert smp.n_dropped >= smp.window - 1
-    assert np.all(smp.ps_pa - smp.p_pa > ident_mod.END_BAND * (smp.ps_pa - P_ATM))
-    assert len(smp.u_w) == len(smp.p_pa) == len(smp.orifice_w_per_m2)
+    band = ident_mod.END_BAND * (smp.ps_pa - P_ATM)
+    assert np.array_equal(smp.moving, smp.ps_pa - smp.p_pa > band)
+    assert 0 < smp.moving.sum() < len(smp.moving)  # the whole run: the flat end is kept, marked
+    assert len(smp.u_w) == len(smp.p_pa) == len(smp.orifice_w_per_m2) == len(smp.moving)
     # (14) at unit area, choked at the start of the fill
     assert smp.orifice_w_per_m2[0] == pytest.approx(
         CPT * orifice_mass_flow_kg_s(1.0, PS0, smp.p_pa[0], 293.15, PARAMS.air), rel=1e-3
@@ -218,30 +221,198 @@ def test_iso_valve_replaces_the_surfaces_in_the_plant():
     assert dx[8] == 0.0 and dx[11] == 0.0
 
 
-def test_surfaces_still_fit_the_iso_valve(iso):
-    """The quadratic family is flexible: it fits a law it does not contain within a few % (RMS).
+def best_quadratic(samples, constrained: bool) -> tuple[float, float]:
+    """The best the quadratic family u = h(s) (c0 + c1 p + c2 p^2) does on ``samples`` themselves, over whole
+    runs, by the pooled measure of the validation: (RMS % of peak, gamma). ``constrained``: only its
+    physically valid members (zero where no air flows, monotone); else any quadratic (the paper's)."""
+    ps0, za = PS0, P_ATM / PS0
+    direction = samples[0].direction
+    rows = surfaces.monotone_rows(direction, za)
+    peak = max(float(np.max(np.abs(s.u_w))) for s in samples)
 
-    Against the true law at the sampled pressures: RMS about 2.4 % of peak flow for the fill,
-    largest near P_s where the ISO law falls to zero with an unbounded slope (about 8 %).
-    """
+    def fit(gamma):
+        cols, y = [], []
+        for s in samples:
+            z, r = surfaces.nominal_z(s, ps0)
+            h = r * current_shape(np.asarray(s.s), gamma)
+            b = surfaces.basis(direction, z, za) if constrained else np.column_stack([np.ones_like(z), z, z * z])
+            cols.append(h[:, None] * b)
+            y.append(s.u_w)
+        a, y = np.vstack(cols), np.concatenate(y)
+        c = surfaces.solve_monotone(a.T @ a, a.T @ y, rows) if constrained else np.linalg.lstsq(a, y, rcond=None)[0]
+        return float(np.sqrt(np.mean((a @ c - y) ** 2))) / peak * 100.0
+
+    grid = np.linspace(-0.95, 0.95, 77)
+    errs = [fit(g) for g in grid]
+    return min(errs), float(grid[int(np.argmin(errs))])
+
+
+def pooled_misfit_pct(samples, poly_w, gamma) -> float:
+    res = np.concatenate([s.u_w - surfaces.surface_w(s, poly_w, gamma, PS0) for s in samples])
+    return 100.0 * float(np.sqrt(np.mean(res**2))) / max(float(np.max(np.abs(s.u_w))) for s in samples)
+
+
+def is_physical(poly_w, direction) -> bool:
+    """Zero flow where no air can flow, monotone and positive in between."""
+    p = np.linspace(P_ATM, PS0, 400)
+    u = poly(poly_w, p)
+    start, end = (u[0], u[-1]) if direction == "fill" else (u[-1], u[0])
+    slope = np.diff(u) * (-1 if direction == "fill" else 1)
+    return abs(end) <= 1e-6 * start and bool(np.all(slope >= -1e-9 * start)) and bool(np.all(u[1:-1] > 0))
+
+
+def test_surfaces_are_physically_valid(nominal, iso):
+    """Fill flow zero at the supply, exhaust flow zero at atmosphere, monotone between (issue 12:
+    the unconstrained fit gave 475 W at the supply and 165 W at atmosphere)."""
+    for ident in (nominal, iso):
+        for fit in ident.paths:
+            assert is_physical(fit.poly_w, fit.direction), (fit.chamber, fit.direction, fit.poly_w)
+
+
+def test_the_iso_valve_with_physical_surfaces(iso, iso_runs):
+    """The quadratic family fits ISO 6358 (b = 0.3) fills only by letting the flow rise with
+    pressure and run on at the supply; held monotone, it misfits the fill by about 9.5 % while
+    the pressure moves (the exhaust by 2.5 %): worse than (14) on this valve, still better than
+    the datasheet on held-out currents. The report says which bound holds the surface."""
     v = Iso6358Valve()
     jf = iso.joints[1]
-    assert jf.gamma < 0.05  # the ISO conductance is linear in the current: h(s) = s
-    for fit in iso.paths:
-        assert fit.surface_rms_pct <= 3.0
-        assert fit.area_linearity_pct < 2.0
-        fill = fit.direction == "fill"
-        err, true = [], []
-        for smp in iso.samples:
-            if smp.key != (1, fit.chamber, fit.direction):
-                continue
-            p = smp.p_pa
-            law = np.array([v.full_current_flow_w(PS0, x) if fill else v.full_current_flow_w(x, P_ATM) for x in p]) * smp.s
-            err.append(current_shape(np.asarray(smp.s), jf.gamma) * poly(fit.poly_w, p) - law)
-            true.append(law)
-        err, peak = np.concatenate(err), np.max(np.concatenate(true))
-        assert np.sqrt(np.mean(err**2)) / peak < 0.03, fit.direction
-        assert np.max(np.abs(err)) / peak < 0.10, fit.direction
+    assert abs(jf.gamma) < 0.1  # the ISO conductance is linear in the current: h(s) = s
+    fill, exhaust = iso.path(1, "a", "fill"), iso.path(1, "a", "exhaust")
+    assert fill.surface_rms_pct <= 12.0 and exhaust.surface_rms_pct <= 3.0
+    assert fill.area_linearity_pct < 2.0 and exhaust.area_linearity_pct < 2.0
+    assert "at P_atm" in fill.active_constraints and any("held flat at P_atm" in n for n in iso.notes)
+    for d in ("fill", "exhaust"):
+        e = iso.validation["joints"]["1"]["a"][d]
+        assert e["surfaces"]["held_out_pct"] < e["datasheet_held_out_currents_pct"], d
+    # against the true law at the sampled pressures
+    samples = [s for s in iso.samples if s.key == (1, "a", "fill")]
+    law = np.concatenate([[v.full_current_flow_w(PS0, x) * s.s for x in s.p_pa] for s in samples])
+    fitted = np.concatenate([surfaces.surface_w(s, fill.poly_w, jf.gamma, PS0) for s in samples])
+    assert np.sqrt(np.mean((fitted - law) ** 2)) / law.max() < 0.12
+
+
+@dataclass(frozen=True)
+class PowerIsoValve(Iso6358Valve):
+    """ISO 6358 with a sonic conductance growing as a power of the current, C = C_max s^n (test only)."""
+
+    exponent: float = 1.4
+
+    def chamber_flows_w(self, i_ma, pa_pa, pb_pa, ps_pa):
+        if i_ma == 0.0:
+            return 0.0, 0.0
+        c = min(abs(i_ma) / self.i_max_ma, 1.0) ** self.exponent
+        if i_ma > 0.0:
+            return c * self.full_current_flow_w(ps_pa, pa_pa), -c * self.full_current_flow_w(pb_pa, self.p_atm_pa)
+        return -c * self.full_current_flow_w(pa_pa, self.p_atm_pa), c * self.full_current_flow_w(ps_pa, pb_pa)
+
+
+@pytest.fixture(scope="module")
+def power_iso_fills(tmp_path_factory):
+    """Fills of chamber a at 2..10 mA of an ISO 6358 valve with b = 0.35 and C ~ s^1.4, each long
+    enough to reach the supply and sit there (whole runs)."""
+    out = tmp_path_factory.mktemp("power_iso")
+    valve = PowerIsoValve.for_params(PARAMS, critical_ratio=0.35, exponent=1.4)
+    runs = {}
+    for i in range(2, 11):
+        duration = min(7.0, 3.0 * (10.0 / i) ** 0.7)
+        result, meta = ex.run_valve_test(
+            "valve_fill", ex.ValveTestSettings(1, "a", float(i), duration), ex.PlantSettings(), i, (valve,)
+        )
+        write_run(out / f"fill_{i}mA.csv", result.columns, meta)
+        runs[i] = read_run(out / f"fill_{i}mA.csv")
+    return runs
+
+
+def test_held_out_currents_of_a_valve_outside_the_family(power_iso_fills):
+    """Issue 12's target: trained on 2, 4, 6, 8, 10 mA, scored on 3, 5, 7, 9 mA over whole runs.
+
+    Measured: held out 7.0 % of peak flow; the unfitted datasheet 8.9 %; the best physically valid
+    member of the family, fitted on those very runs, 7.0 %; the best quadratic of any shape 4.3 %
+    (its flow rises with pressure and runs on at the supply). Before issue 12: 15-24 %.
+    """
+    train = identify([power_iso_fills[i] for i in (2, 4, 6, 8, 10)])
+    test = [flow_samples(power_iso_fills[i], PARAMS) for i in (3, 5, 7, 9)]
+    fit, gamma = train.path(1, "a", "fill"), train.joints[1].gamma
+    held = pooled_misfit_pct(test, fit.poly_w, gamma)
+    datasheet = pooled_misfit_pct(test, VALVE.fill_a_w, VALVE.gamma)
+    best_valid, _ = best_quadratic(test, constrained=True)
+    best_any, _ = best_quadratic(test, constrained=False)
+    assert held < datasheet
+    assert held <= 1.5 * best_valid
+    assert best_any <= best_valid  # the unconstrained family can only fit better ...
+    assert held <= 1.8 * best_any  # ... and we stay within 1.8x of it (1.5x is not reachable monotone: see the docstring)
+    # the validation inside identify agrees: every held-out current predicted, better than the datasheet
+    e = train.validation["joints"]["1"]["a"]["fill"]
+    assert len(e["held_out_currents_ma"]) == 5
+    assert e["surfaces"]["held_out_pct"] < e["datasheet_held_out_currents_pct"]
+
+
+def test_held_out_on_the_papers_valve(nominal):
+    """On the paper's own valve the surfaces predict every held-out current within 1 % (measured 0.34 %)."""
+    val = nominal.validation
+    assert val["method"].startswith("leave-one-current-out")
+    for ch in "ab":
+        for d in ("fill", "exhaust"):
+            e = val["joints"]["1"][ch][d]
+            assert e["held_out_currents_ma"] == pytest.approx(FILL_MA if d == "fill" else EXHAUST_MA, abs=0.01)
+            assert e["surfaces"]["held_out_pct"] <= 1.0
+            assert e["surfaces"]["train_pct"] <= e["surfaces"]["held_out_pct"] + 1e-9
+            assert max(e["surfaces"]["held_out_by_current_pct"].values()) <= 2.0
+            assert e["orifice_14"]["held_out_pct"] > e["surfaces"]["held_out_pct"]  # (14) misfits, held out too
+            assert e["orifice_14"]["train_pct"] > 0
+
+
+def test_intervals_for_every_parameter(nominal):
+    unc = nominal.uncertainty["joints"]["1"]
+    assert unc["method"].startswith("bootstrap over runs")
+    jf = nominal.joints[1]
+    lo, hi = unc["gamma"]["ci95"]
+    assert lo <= jf.gamma <= hi and 0 < hi - lo < 0.05
+    lo, hi = unc["orifice_area_m2_per_ma"]["ci95"]
+    assert lo <= jf.orifice_area_m2_per_ma <= hi and hi > lo
+    for ch in "ab":
+        for d in ("fill", "exhaust"):
+            e = unc[ch][d]
+            assert e["poly_w"] == list(nominal.path(1, ch, d).poly_w)
+            for c, (lo, hi) in zip(e["poly_w"], e["ci95"]):
+                assert lo <= c <= hi and hi > lo
+            # the datasheet's flow lies within a few interval widths of the fit at mid pressure
+            true = poly(DATASHEET[(ch, d)], 4.5e5)
+            assert abs(poly(e["poly_w"], 4.5e5) - true) < 0.01 * true
+
+
+def test_intervals_with_few_runs_and_a_fixed_gamma(nominal_runs):
+    """One run per path: intervals from the Jacobian, gamma reported as fixed, never a confident value."""
+    one = [r for r in nominal_runs if abs(abs(r.meta["valve_test"]["current_ma"]) - 6.0) < 0.01]
+    ident = identify(one)
+    unc = ident.uncertainty["joints"]["1"]
+    assert unc["method"].startswith("the fit's Jacobian")
+    assert unc["gamma"] == {"value": ident_mod.GAMMA_DEFAULT, "fixed": True, "ci95": None}
+    for ch in "ab":
+        for d in ("fill", "exhaust"):
+            for c, (lo, hi) in zip(unc[ch][d]["poly_w"], unc[ch][d]["ci95"]):
+                assert lo < c < hi
+    assert any("Jacobian" in n for n in ident.notes)
+    assert ident.validation["joints"] == {} and any("nothing to hold out" in n for n in ident.notes)
+
+
+def test_a_fitted_valve_keeps_simulate_within_the_band(tmp_path, power_iso_fills, capsys):
+    """Issue 12: the valve.json fitted to an ISO 6358 valve, used by `simulate --set valve_file=...`,
+    never drives a chamber past the supply or below atmosphere (it did: 49 kPa within 0.1 s)."""
+    from lab.__main__ import main
+
+    ident = identify(list(power_iso_fills.values()), validate=False, intervals=False)
+    valve, _ = write_outputs(ident, tmp_path / "fit")
+    for experiment in ("valve_fill", "valve_exhaust"):
+        out = tmp_path / f"{experiment}.csv"
+        argv = ["simulate", experiment, "--plant", "ideal", "--out", str(out), "--duration", "3"]
+        argv += ["--set", f"valve_file={valve}", "--set", "current_ma=10", "--set", "sensor_noise=false"]
+        assert main(argv) == 0
+        captured = capsys.readouterr()
+        assert "outside" not in captured.out + captured.err
+        run = read_run(out)
+        for col in ("pa1", "pb1"):
+            assert P_ATM - 1.0 <= run[col].min() and run[col].max() <= PS0 + 1.0, (experiment, col)
 
 
 def test_orifice_law_fits_the_iso_valve_better_than_ours(iso, nominal):
@@ -266,8 +437,11 @@ def test_write_outputs(nominal, tmp_path):
     doc = json.loads(valve.read_text())
     assert doc["format"] == "pneumatic-valve/1"
     assert doc["joints"]["1"]["gamma"] == nominal.joints[1].gamma
+    assert "validation" in doc and "uncertainty" in doc
+    assert read_valve_file(valve, PARAMS).valves[0].fill_a_w == nominal.path(1, "a", "fill").poly_w
     text = report.read_text()
-    assert text.count("data:image/png;base64,") == 3
+    assert text.count("data:image/png;base64,") == 4
+    assert "Held-out validation" in text and "95 % intervals" in text
     assert "http://" not in text and "https://" not in text  # readable offline
     assert "Fig. 2" in text and "Fig. 3" in text
     assert sorted(p.name for p in out.iterdir()) == ["report.html", "valve.json"]

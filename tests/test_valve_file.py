@@ -41,6 +41,9 @@ def test_round_trip(tmp_path):
     path = tmp_path / "valve.json"
     write_valve_file(path, DOC)
     assert json.loads(path.read_text()) == DOC
+    extra = {**DOC, "validation": {"method": "x", "joints": {}}, "uncertainty": {"level": 0.95}}
+    write_valve_file(path, extra)
+    assert json.loads(path.read_text()) == extra
     data = load_valve_file(path)
     assert data[1]["paths"][("a", "fill")] == (1630.0, 5.2e-4, -3.3e-9)
     assert data[1]["gamma"] == 0.12 and data[3]["gamma"] is None
@@ -125,7 +128,8 @@ BAD = [
     (mutate(("joints", "1", "a", "fill"), KeyError), None),  # fine: a path may be left out
     (mutate(("joints", "1", "b", "fill"), {}), "'joints.1.b.fill.poly_w'"),
     (mutate(("joints", "1", "gamma"), 1.0), "'joints.1.gamma'"),
-    (mutate(("joints", "1", "gamma"), -0.01), "'joints.1.gamma'"),
+    (mutate(("joints", "1", "gamma"), -1.0), "'joints.1.gamma'"),
+    (mutate(("joints", "1", "gamma"), -0.5), None),  # fine: h(s) is monotone for |gamma| < 1
     (mutate(("joints", "1", "gamma"), "0.15"), "'joints.1.gamma'"),
     (mutate(("joints", "1", "gamma"), None), "'joints.1.gamma'"),
     (mutate(("joints", "1", "orifice_area_m2_per_ma"), 0.0), "'joints.1.orifice_area_m2_per_ma'"),
@@ -133,6 +137,11 @@ BAD = [
     (mutate(("joints", "1", "orifice_area_m2_per_ma"), -3e-7), "'joints.1.orifice_area_m2_per_ma'"),
     (mutate(("joints", "1", "a", "fill", "poly_w"), [-10.0, 0.0, 0.0]), "'joints.1.a.fill.poly_w'"),  # no flow at P_atm
     (mutate(("joints", "3", "b", "exhaust", "poly_w"), [0.0, 0.0, -1e-12]), "'joints.3.b.exhaust.poly_w'"),
+    # issue 12's fitted surfaces: 434 W of fill at the supply, 148 W of exhaust at atmosphere
+    (mutate(("joints", "1", "a", "fill", "poly_w"), [1056.5, 2.433e-3, -4.0714e-9]), "past the supply"),
+    (mutate(("joints", "1", "a", "exhaust", "poly_w"), [-60.42, 2.0995e-3, -3.99e-10]), "below atmosphere"),
+    ({**DOC, "validation": [1]}, "'validation'"),
+    ({**DOC, "uncertainty": {"level": 0.95}}, None),  # fine: what identify-valve measured, kept as it is
 ]
 
 

@@ -10,12 +10,8 @@ against its parameter.
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import json
-import os
-import secrets
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +22,11 @@ from lab.diagnosis.candidates import Candidate
 from lab.diagnosis.chamber import RATE_WINDOW_S
 from lab.diagnosis.data import savgol
 from lab.diagnosis.significance import MIN_JOINT_SHRINK, MIN_NOISE_FRACTION, Z_CRIT
+from lab.report_files import figures_html, png_bytes, write_texts_atomic
 
 
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
+def _png(fig) -> bytes:
+    return png_bytes(fig, dpi=80)
 
 
 def _pick(result: dict, details: dict) -> tuple[Candidate | None, list[int], str]:
@@ -131,8 +126,8 @@ REGRESSOR_LABEL = {
 }
 
 
-def figures(result: dict, details: dict) -> list[tuple[str, str]]:
-    """(caption, base64 PNG) of the report's figures."""
+def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
+    """(caption, PNG bytes) of the report's figures."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -261,10 +256,7 @@ def report_html(result: dict, details: dict) -> str:
     )
     subs = "".join(f"<tr><td>{e(k)}</td><td>{_fmt(x)}</td></tr>" for k, x in gap["by_subsystem"].items())
     joints = "".join(f"<tr><td>J{e(k)}</td><td>{_fmt(x)}</td></tr>" for k, x in gap["by_joint"].items())
-    figs = "".join(
-        f'<figure><img src="data:image/png;base64,{png}" alt="{e(cap)}"><figcaption>{e(cap)}</figcaption></figure>'
-        for cap, png in figures(result, details)
-    )
+    figs = figures_html(figures(result, details))
     notes = "".join(f"<li>{e(n)}</li>" for n in result.get("notes", []))
     verdict = (
         "<p><b>none</b>: no candidate improves the held-out predictions beyond what sensor noise and its free "
@@ -332,18 +324,9 @@ def write_outputs(result: dict, details: dict, out_dir: str | Path) -> tuple[Pat
     texts = [(out / "diagnosis.json", document_text(result)), (out / "report.html", report_html(result, details))]
     made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    temps = []
     try:
-        for path, text in texts:
-            tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
-            temps.append(tmp)
-            with open(tmp, "x", encoding="utf-8") as f:
-                f.write(text)
-        for (path, _), tmp in zip(texts, temps):
-            os.replace(tmp, path)
+        write_texts_atomic(dict(texts))
     except BaseException:
-        for tmp in temps:
-            tmp.unlink(missing_ok=True)
         if made:
             try:
                 out.rmdir()

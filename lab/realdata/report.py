@@ -21,7 +21,7 @@ from lab.params import RobotParams, load_params
 from lab.realdata import friction_fit as ff
 from lab.realdata import leakage_fit as lf
 from lab.realdata.readers import GAP_FACTOR, VELOCITY_POLYORDER
-from lab.valve_file import write_text_atomic
+from lab.report_files import write_text_atomic
 
 FRICTION_FORMAT = "lab-real-data-friction/1"
 LEAKAGE_FORMAT = "lab-real-data-leakage/1"
