@@ -40,11 +40,23 @@ def headless(out: Path):
     for seal, s in doc["seals"].items():
         checks.append(
             (
-                f"{seal}: the best model beats constant Coulomb at 7 bar",
-                s["best_holdout_rms_n"] < s["coulomb_holdout_rms_n"],
-                f"{s['best']} {s['best_holdout_rms_n']:.2f} N vs Coulomb {s['coulomb_holdout_rms_n']:.2f} N RMS",
+                f"{seal}: the best model beats constant Coulomb at 7 bar (by more than the noise)",
+                s["beats_coulomb"],
+                f"{s['best']} {s['best_holdout_rms_n']:.2f} N vs Coulomb {s['coulomb_holdout_rms_n']:.2f} N RMS, "
+                f"noise {s['noise_n']:.2f} N",
             )
         )
+        best = s["models"][s["best"]]
+        if "load" in best["effects"]:
+            lo, hi = best["ci95"]["load_coeff"]
+            checks.append(
+                (
+                    f"{seal}: the pressure term is determined (its 95 % interval excludes 0)",
+                    lo > 0,
+                    f"mu_L {best['params']['load_coeff']:.4f} (95 % {lo:.4f} to {hi:.4f})"
+                    + "".join(f"; {' and '.join(f['params'])} not identifiable" for f in best["not_identifiable"]),
+                )
+            )
         checks.append(
             (f"{seal}: friction grows with pressure", s["dominant_effect"]["effect"] == "load", s["dominant_effect"]["words"])
         )

@@ -77,10 +77,13 @@ def fmt_ms(t_ms: float) -> str:
     return f"{us // 1000:,}".replace(",", ".") + f".{us % 1000:03d}"
 
 
-def friction_text(law: SealLaw, bar: float, seed: int = 0, cycles: int = 4, eol: str = "\r\n", moving: bool = True) -> str:
-    """A friction run in SOURCE.md's format from a known seal: rod pushed in at 6 mm/s, pulled out at 13 mm/s."""
+def friction_text(
+    law: SealLaw, bar: float, seed: int = 0, cycles: int = 4, eol: str = "\r\n", moving: bool = True, speeds=(6e-3, 13e-3)
+) -> str:
+    """A friction run in SOURCE.md's format from a known seal: rod pushed in at 6 mm/s, pulled out at 13 mm/s
+    (``speeds``)."""
     rng = np.random.default_rng(seed)
-    stroke, v_in, v_out = 0.03, 6e-3, 13e-3
+    stroke, (v_in, v_out) = 0.03, speeds
     t_in, t_out = stroke / v_in, stroke / v_out
     n = int(cycles * (t_in + t_out) / 0.01)
     t = 0.01 * np.arange(n) + rng.uniform(0.0, 0.002, n)
@@ -384,6 +387,11 @@ def test_synthetic_chamber_recovers_its_law(tmp_path, law, kappa):
     assert a.ranking[0] == law
     assert a.distinguishable()
     assert a.fits[law].kappa == pytest.approx(kappa, rel=0.03)
+    lo, hi = a.fits[law].kappa_ci95  # the true coefficient inside its 95 % interval, the interval narrow
+    assert lo < kappa < hi and hi / lo < 1.1
+    for f in a.fits.values():  # every law's coefficient and initial pressure get an interval
+        assert f.kappa_ci95[0] < f.kappa < f.kappa_ci95[1]
+        assert f.p0_ci95_pa[0] < f.p0_pa < f.p0_ci95_pa[1]
     assert 2.5 < a.t_s[a.start] <= 3.0  # the 3 s plateau is dropped
     assert a.best.holdout_rms_pa < 300.0  # ~ the 50 Pa noise and the 100 Pa rounding
     assert min(f.holdout_rms_pa for n, f in a.fits.items() if n != law) > 3 * a.best.holdout_rms_pa
@@ -459,6 +467,10 @@ def test_leakage_command_on_the_shipped_chambers(tmp_path):
         assert s["coeff_in_chamber"] == pytest.approx(lin["kappa"] * 1e-4)
         assert s["model_ranges"]["c_lc_kg_s_pa"] == [2e-12, 1e-11]
         assert name in stdout
+        for f in c["laws"].values():  # every fitted coefficient with its 95 % interval, in the JSON and the summary
+            assert f["kappa_ci95"][0] < f["kappa"] < f["kappa_ci95"][1]
+            assert f["p0_ci95_pa"][0] < f["p0_pa"] < f["p0_ci95_pa"][1]
+        assert "95 %" in c["summary"]
     # the machined chamber leaks far less than MODEL.md §7.6 assumes for the arm; the worst print far more
     assert doc["chambers"]["Aluminium"]["scaled_to_arm"]["linear"]["decay_kpa_s_at_5bar"] < 0.2
     assert doc["chambers"]["Ultimaker_020"]["scaled_to_arm"]["linear"]["decay_kpa_s_at_5bar"] > 1.1

@@ -4,6 +4,7 @@ seals of shared/data/evazillen/friction held out at 7 bar (the command run once 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -13,6 +14,7 @@ import pytest
 from test_realdata import DATA, FRICTION_FILES, LAW, PARAMS, SHIPPED_SEALS, assert_one_line_error, cli, friction_text, need_data
 
 from lab.realdata import friction_fit as ff
+from lab.realdata import report
 from lab.realdata.readers import read_friction_run, resample
 from lab.sim.effects.friction import Friction, stribeck_friction
 
@@ -33,11 +35,11 @@ def test_models_and_the_plants_law():
     assert law.friction_n(0.01, 5e5) == pytest.approx(stribeck_friction(0.01, 2.0, 3.0, 6e-3, 150.0, 1e-3, 0.02, 250.0))
 
 
-def synthetic_runs(tmp_path, law, bars=(1, 3, 5, 7), seal="Synth"):
+def synthetic_runs(tmp_path, law, bars=(1, 3, 5, 7), seal="Synth", speeds=(6e-3, 13e-3)):
     runs = []
     for k, b in enumerate(bars):
         path = tmp_path / f"{seal}_{b}bar.csv"
-        path.write_text(friction_text(law, b, seed=k, cycles=3), newline="")
+        path.write_text(friction_text(law, b, seed=k, cycles=3, speeds=speeds), newline="")
         runs.append(resample(read_friction_run(path)))
     return runs
 
@@ -236,3 +238,136 @@ def test_seals_without_the_held_out_pressure_are_skipped_beside_others(tmp_path,
     copy = f"{DATA / 'friction/O-ring_1bar.csv'} has the same bytes as {unknown_seal[0]}"
     assert f"note: {copy}" in stdout
     assert json.loads((out / "friction.json").read_text())["notes"] == [f"{copy}: the same measurement under two names?"]
+
+
+# --------------------------------------------------------- intervals and identifiability (issue 12)
+
+
+def test_every_fitted_parameter_has_an_interval(tmp_path):
+    a = ff.analyse_seal("Synth", synthetic_runs(tmp_path, LAW), HOLDOUT, None, "unknown")
+    for name, fit in a.fits.items():
+        fitted = {"area_m2", "coulomb_n", "smoothing_m_s"}
+        fitted |= {"static_n", "stribeck_m_s"} if "stribeck" in fit.effects else set()
+        fitted |= {"viscous_n_s_m"} if "viscous" in fit.effects else set()
+        fitted |= {"load_coeff"} if "load" in fit.effects else set()
+        assert set(fit.intervals) == fitted, name
+        for p, (lo, hi) in fit.intervals.items():
+            assert lo <= getattr(fit.law, p) <= hi and hi > lo, (name, p)
+    true = a.fits["coulomb+load"]  # the generating model: its friction parameters inside their intervals
+    for p in ("coulomb_n", "load_coeff"):
+        lo, hi = true.intervals[p]
+        assert lo <= getattr(LAW, p) <= hi, p
+    # the area's interval is 0.03 % wide and misses the truth by as much: v_eps ends on its bound (the
+    # step reversals of these files are sharper than the differentiator sees), a model error, not noise
+    assert true.law.area_m2 == pytest.approx(LAW.area_m2, rel=1e-3)
+    assert true.not_identifiable == ()  # two speeds, four pressures: nothing confounded
+
+
+def test_coulomb_and_viscous_at_one_speed_are_not_identifiable(tmp_path):
+    """Issue 12: a piston at one speed cannot separate F_C from b v; never a confident 0."""
+    law = ff.SealLaw(5e-4, 3.0, 3.0, 7e-3, 150.0, 1e-3, 0.0)
+    runs = synthetic_runs(tmp_path, law, seal="OneSpeed", speeds=(8e-3, 8e-3))
+    a = ff.analyse_seal("OneSpeed", runs, HOLDOUT, 25.0, "test")
+    fit = a.fits["coulomb+viscous"]
+    flags = [f for f in fit.not_identifiable if set(f["params"]) == {"coulomb_n", "viscous_n_s_m"}]
+    assert flags and abs(flags[0]["correlation"]) > ff.CORRELATION_LIMIT and "one speed" in flags[0]["why"]
+    # the fit puts it all in F_C (b = 0 at its bound): flagged, so never reported as a confident 0
+    assert fit.law.viscous_n_s_m < 20.0 and "viscous_n_s_m" in report._flagged(fit)
+    assert report._ni(fit, "viscous_n_s_m", ".1f").endswith("(n.i.)")
+    # what the data do determine: the sliding friction at that speed, F_C + b v = 4.2 N
+    assert fit.law.coulomb_n + fit.law.viscous_n_s_m * 8e-3 == pytest.approx(4.2, rel=0.03)
+    # one speed each way (6 in, 13 out, as the shipped runs) is no better: sgn v and v are both functions
+    # of the direction alone, and the pressure force takes the level
+    two = ff.analyse_seal("TwoSpeeds", synthetic_runs(tmp_path, law, seal="TwoSpeeds"), HOLDOUT, 25.0, "test")
+    assert any(set(f["params"]) == {"coulomb_n", "viscous_n_s_m"} for f in two.fits["coulomb+viscous"].not_identifiable)
+
+
+def test_the_report_flags_what_is_not_identifiable(tmp_path):
+    law = ff.SealLaw(5e-4, 3.0, 3.0, 7e-3, 150.0, 1e-3, 0.0)
+    paths = []
+    for k, b in enumerate((1, 3, 5, 7)):
+        paths.append(tmp_path / f"OneSpeed_{b}bar.csv")
+        paths[-1].write_text(friction_text(law, b, seed=k, cycles=3, speeds=(8e-3, 8e-3)), newline="")
+    out = tmp_path / "out"
+    rc, stdout, err = cli("friction", *paths, "--holdout-bar", HOLDOUT, "--out", out)
+    assert rc == 0, err
+    s = json.loads((out / "friction.json").read_text())["seals"]["OneSpeed"]
+    m = s["models"]["coulomb+viscous"]
+    assert {"coulomb_n", "viscous_n_s_m"} <= set(m["ci95"])
+    assert any(set(f["params"]) == {"coulomb_n", "viscous_n_s_m"} for f in m["not_identifiable"])
+    page = (out / "friction.html").read_text()
+    assert "(n.i.)" in page and "not identifiable" in page and "95 % interval" in page
+
+
+def _with_rms(a, rms: dict):
+    """``a`` with the held-out RMS of some models replaced (to state the summary's cases exactly)."""
+    fits = {n: dataclasses.replace(f, holdout_rms_n=rms.get(n, f.holdout_rms_n)) for n, f in a.fits.items()}
+    ranking = tuple(sorted(fits, key=lambda n: fits[n].holdout_rms_n))
+    return dataclasses.replace(a, fits=fits, ranking=ranking)
+
+
+def test_honest_summaries(tmp_path):
+    """ "removes most" only above half of the gap; within the noise is no difference, said first."""
+    a = ff.analyse_seal("Synth", synthetic_runs(tmp_path, LAW), HOLDOUT, None, "unknown")
+    high = {n: 5.0 for n in a.fits}
+    # best 2 N under Coulomb's 5 N; the pressure term alone removes 0.8 of the 3 N: 27 %, not "most"
+    part = _with_rms(a, {**high, "coulomb+viscous+stribeck+load": 2.0, "coulomb+load": 4.2})
+    text = report.seal_summary(part)
+    assert "removes most" not in text and "removes 0.80 N, 27 % of the gap" in text
+    most = _with_rms(a, {**high, "coulomb+viscous+stribeck+load": 2.0, "coulomb+load": 2.3})
+    assert "removes most of the gap: 2.70 N, 90 %" in report.seal_summary(most)
+    # a best model within the noise of Coulomb: "no model beats Coulomb" in the first words
+    tie = _with_rms(a, {**high, "coulomb+load": 5.0 - a.noise_n / 2})
+    text = report.seal_summary(tie)
+    assert text.startswith("Synth at the held-out 7 bar: no model beats Coulomb friction") and "no difference" in text
+    assert not tie.beats_coulomb and tie.dominant_effect is None
+    exact = _with_rms(a, high)  # Coulomb itself best (a 2e-16 N difference is none)
+    assert report.seal_summary(exact).startswith("Synth at the held-out 7 bar: no model beats Coulomb friction")
+
+
+# ------------------------------------------------------------- bad inputs (issue 13 items 8-9)
+
+
+def _write_seal(tmp_path, law, seal, change=None, bars=(1, 3, 5, 7)):
+    """Synthetic friction files of ``seal``; ``change(bar, columns) -> columns`` edits a file's rows."""
+    paths = []
+    for k, b in enumerate(bars):
+        rows = [line.split("\t") for line in friction_text(law, b, seed=k, cycles=3).split("\r\n")]
+        if change is not None:
+            rows = [change(b, r) for r in rows]
+        paths.append(tmp_path / f"{seal}_{b}bar.csv")
+        paths[-1].write_text("\r\n".join("\t".join(r) for r in rows), newline="")
+    return paths
+
+
+def test_a_force_column_of_zeros_is_one_line_exit_2(tmp_path):
+    paths = _write_seal(tmp_path, LAW, "Dead", lambda b, r: [*r[:6], "0.000"])
+    out = tmp_path / "out"
+    rc, _, err = cli("friction", *paths, "--holdout-bar", HOLDOUT, "--out", out)
+    assert_one_line_error(rc, err, "Dead_1bar.csv", "column 7 (force_n)", "no load-cell signal")
+    assert not out.exists()
+
+
+def test_a_flipped_force_sign_is_one_line_exit_2(tmp_path):
+    paths = _write_seal(tmp_path, LAW, "Flip", lambda b, r: [*r[:6], f"{-float(r[6]):.3f}"])
+    out = tmp_path / "out"
+    rc, _, err = cli("friction", *paths, "--holdout-bar", HOLDOUT, "--out", out)
+    assert_one_line_error(rc, err, "seal 'Flip'", "column 7 (force_n)", "sign flipped")
+    assert not out.exists()
+
+
+def test_swapped_columns_in_the_held_out_file_warn(tmp_path):
+    """A 6 mm seal (forces below 16 N, so the swapped file still reads as bar): the held-out 3 bar file
+    with force and pressure swapped used to give a huge held-out error and exit 0 without a word."""
+    small = ff.SealLaw(2.8e-5, 1.0, 1.0, 7e-3, 0.0, 1e-3, 0.0)
+    paths = _write_seal(tmp_path, small, "Tiny", lambda b, r: [*r[:5], r[6], r[5]] if b == 3 else r)
+    out = tmp_path / "out"
+    rc, stdout, err = cli("friction", *paths, "--holdout-bar", 3, "--out", out)
+    assert rc == 0, err
+    lines = err.strip().split("\n")
+    assert lines and all(line.startswith("warning: Tiny: ") for line in lines)
+    assert any("Tiny_3bar.csv" in line and "swapped" in line for line in lines)
+    doc = json.loads((out / "friction.json").read_text())
+    assert doc["warnings"] and doc["seals"]["Tiny"]["warnings"]
+    assert any("Tiny_3bar.csv" in w for w in doc["warnings"])
+    assert "Warnings: the inputs look wrong" in (out / "friction.html").read_text()

@@ -183,6 +183,8 @@ def run_friction(args: argparse.Namespace) -> int:
         print("  held-out RMS [N]: " + ", ".join(f"{n} {a.fits[n].holdout_rms_n:.3f}" for n in a.ranking))
         for n in a.notes:
             print(f"  note: {n}")
+        for w in a.warnings:
+            print(f"warning: {a.seal}: {w}", file=sys.stderr)
     doc = report.friction_document(analyses, params)
     doc["skipped"] = skipped
     doc["notes"] = notes

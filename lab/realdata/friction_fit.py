@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import minimize, nnls
 
 from lab.params import RobotParams, load_params
+from lab.realdata.intervals import Z95, residual_inflation
 from lab.realdata.readers import RealDataError, Resampled
 from lab.sim.effects.friction import Friction, stribeck_friction
 
@@ -56,6 +57,9 @@ MIN_SHARE_EACH_WAY = 0.05  #: a run must slide each way for at least this share 
 ARM_BORE_M = 0.0762  #: our arm's bore, ROBOT_SPEC.md (checked against lab.params in the tests)
 REPORT_SPEED_M_S = 0.01  #: piston speed of the scaled sliding torques [m/s]
 DRIFT_NOTE = 0.1  #: a friction band that changes by more than this share over a run gets a note
+AREA_SPREAD = 0.25  #: a file whose force/pressure ratio is this share off its seal's others (or the bore's) is flagged
+CORRELATION_LIMIT = 0.95  #: two parameters correlated beyond this cannot be told apart by the data
+HOLDOUT_RATIO = 10.0  #: a held-out error this many times the fit's (or the noise) gets a warning
 
 #: MODEL.md §7.1's plausible ranges for the arm's piston seal (at the piston, and at the joints).
 MODEL_RANGES: dict[str, tuple[float, float]] = {
@@ -137,6 +141,8 @@ class ModelFit:
     train_rms_n: float
     holdout_rms_n: float
     on_bound: tuple[str, ...]  #: the fitted speeds that ended on their search bound
+    intervals: dict = field(default_factory=dict)  #: 95 % interval [lo, hi] of every fitted parameter (SealLaw names)
+    not_identifiable: tuple = ()  #: ({"params": [a, b], "correlation": r, "why": ...}, ...)
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,6 +158,8 @@ class SealAnalysis:
     fits: dict[str, ModelFit]
     ranking: tuple[str, ...]  #: model names by held-out RMS, best first
     notes: tuple[str, ...]
+    warnings: tuple[str, ...] = ()  #: inputs that look swapped or non-physical (the fit went on)
+    noise_n: float = 0.0  #: the load cell's sample noise on the held-out runs [N]; smaller differences are none
 
     @property
     def best(self) -> ModelFit:
@@ -168,7 +176,13 @@ class SealAnalysis:
 
     @property
     def margin_pct(self) -> float:
-        return 100.0 * self.margin_n / self.baseline.holdout_rms_n
+        base = self.baseline.holdout_rms_n
+        return 100.0 * self.margin_n / base if base > 0 else 0.0
+
+    @property
+    def beats_coulomb(self) -> bool:
+        """Whether the best model's held-out error is lower than Coulomb's by more than the noise."""
+        return self.margin_n > self.noise_n
 
     def reduction_alone_n(self, effect: str) -> float:
         """Held-out RMS of Coulomb minus that of Coulomb + ``effect`` [N] (> 0: the effect helps)."""
@@ -176,9 +190,10 @@ class SealAnalysis:
 
     @property
     def dominant_effect(self) -> str | None:
-        """The effect that, added alone to Coulomb friction, lowers the held-out RMS most; None if none helps."""
+        """The effect that, added alone to Coulomb friction, lowers the held-out RMS most; None if none
+        lowers it by more than the noise."""
         best = max(EFFECTS, key=self.reduction_alone_n)
-        return best if self.reduction_alone_n(best) > 0 else None
+        return best if self.reduction_alone_n(best) > self.noise_n else None
 
     def holdout_runs(self) -> list[Resampled]:
         return [r for r in self.runs if r.run.nominal_bar == self.holdout_bar]
@@ -280,6 +295,107 @@ def fit_law(effects: tuple[str, ...], runs: list[Resampled]) -> tuple[SealLaw, t
     return _law(effects, c, eps, vs), on_bound
 
 
+PARAM_WORDS = {
+    "area_m2": "A_eff",
+    "coulomb_n": "F_C",
+    "static_n": "F_S",
+    "viscous_n_s_m": "b",
+    "load_coeff": "mu_L",
+    "smoothing_m_s": "v_eps",
+    "stribeck_m_s": "v_s",
+}
+
+
+def _coefficients(effects: tuple[str, ...], law: SealLaw) -> list[tuple[str, float]]:
+    """The linear coefficients of :func:`_columns`, named, from a fitted law."""
+    c = [("area_m2", law.area_m2), ("coulomb_n", law.coulomb_n)]
+    if "stribeck" in effects:
+        c.append(("static_extra_n", law.static_n - law.coulomb_n))
+    if "viscous" in effects:
+        c.append(("viscous_n_s_m", law.viscous_n_s_m))
+    if "load" in effects:
+        c.append(("load_n_per_pa", law.load_coeff * law.area_m2))
+    return c
+
+
+def law_intervals(effects: tuple[str, ...], law: SealLaw, runs: list[Resampled]) -> tuple[dict, tuple]:
+    """95 % intervals of every fitted parameter of ``law`` on ``runs`` (its training runs), and the
+    pairs the data cannot tell apart.
+
+    From the fit's Jacobian: the linear columns of :func:`_columns` and, by finite differences, the
+    log speeds v_eps (and v_s); ``cov = inflation s^2 (J^T J)^-1`` on the weighted residual, the
+    inflation of :func:`residual_inflation` (the residual of a friction fit is smooth: neighbouring
+    samples share it). A non-negative parameter's interval stops at 0. Two parameters whose
+    correlation exceeds :data:`CORRELATION_LIMIT` are reported as not identifiable, with it.
+    """
+    d = _Data(runs)
+    eps, vs = law.smoothing_m_s, law.stribeck_m_s
+    named = _coefficients(effects, law)
+    c = np.array([v for _, v in named])
+    x = _columns(effects, d.v, d.p, eps, vs)
+    pred = x @ c
+    step = 1e-4
+    cols = [x, ((_columns(effects, d.v, d.p, eps * math.exp(step), vs) @ c - pred) / step)[:, None]]
+    names = [n for n, _ in named] + ["log_smoothing"]
+    if "stribeck" in effects:
+        cols.append(((_columns(effects, d.v, d.p, eps, vs * math.exp(step)) @ c - pred) / step)[:, None])
+        names.append("log_stribeck")
+    jac = np.column_stack(cols) * d.sw[:, None]
+    res = (d.f - pred) * d.sw
+    n, k = jac.shape
+    scale = np.linalg.norm(jac, axis=0)
+    scale[scale == 0] = 1.0
+    js = jac / scale
+    s2 = float(res @ res) / max(n - k, 1)
+    cov = residual_inflation(d.f - pred, k) * s2 * np.linalg.pinv(js.T @ js) / np.outer(scale, scale)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    at = {name: i for i, name in enumerate(names)}
+
+    def linear(i: int, value: float, nonneg: bool = True) -> list[float]:
+        lo, hi = value - Z95 * sd[i], value + Z95 * sd[i]
+        return [max(lo, 0.0) if nonneg else lo, hi]
+
+    out = {"area_m2": linear(at["area_m2"], law.area_m2), "coulomb_n": linear(at["coulomb_n"], law.coulomb_n)}
+    if "stribeck" in effects:
+        i, j = at["coulomb_n"], at["static_extra_n"]
+        sd_s = math.sqrt(max(cov[i, i] + cov[j, j] + 2 * cov[i, j], 0.0))
+        out["static_n"] = [max(law.static_n - Z95 * sd_s, 0.0), law.static_n + Z95 * sd_s]
+        g = at["log_stribeck"]
+        out["stribeck_m_s"] = [vs * math.exp(-Z95 * sd[g]), vs * math.exp(Z95 * sd[g])]
+        if not law.static_n > law.coulomb_n:  # no Stribeck hump: v_s does nothing, any value fits as well
+            out["stribeck_m_s"] = list(STRIBECK_BOUNDS_M_S)
+    if "viscous" in effects:
+        out["viscous_n_s_m"] = linear(at["viscous_n_s_m"], law.viscous_n_s_m)
+    if "load" in effects:
+        i, a = at["load_n_per_pa"], at["area_m2"]
+        grad = np.zeros(k)
+        if law.area_m2 > 0:
+            grad[i], grad[a] = 1.0 / law.area_m2, -law.load_coeff / law.area_m2
+        sd_l = math.sqrt(max(float(grad @ cov @ grad), 0.0))
+        out["load_coeff"] = [max(law.load_coeff - Z95 * sd_l, 0.0), law.load_coeff + Z95 * sd_l]
+    g = at["log_smoothing"]
+    out["smoothing_m_s"] = [eps * math.exp(-Z95 * sd[g]), eps * math.exp(Z95 * sd[g])]
+    flagged = []
+    if "stribeck" in effects and not law.static_n > law.coulomb_n:
+        flagged.append({"params": ["stribeck_m_s"], "correlation": None, "why": "F_S = F_C: v_s has no effect on the force"})
+    public = {"area_m2": "area_m2", "coulomb_n": "coulomb_n", "static_extra_n": "static_n", "viscous_n_s_m": "viscous_n_s_m"}
+    public |= {"load_n_per_pa": "load_coeff", "log_smoothing": "smoothing_m_s", "log_stribeck": "stribeck_m_s"}
+    for i, j in itertools.combinations(range(k), 2):
+        if "log_stribeck" in (names[i], names[j]) and flagged:
+            continue  # v_s already reported as without effect
+        den = math.sqrt(cov[i, i] * cov[j, j])
+        r = float(cov[i, j] / den) if den > 0 else 0.0
+        if abs(r) > CORRELATION_LIMIT:
+            a, b = public[names[i]], public[names[j]]
+            why = (
+                "the piston slides at nearly one speed, so a constant force and one growing with speed look the same"
+                if {a, b} == {"coulomb_n", "viscous_n_s_m"}
+                else "the data move them together"
+            )
+            flagged.append({"params": [a, b], "correlation": r, "why": why})
+    return out, tuple(flagged)
+
+
 def rms_n(law: SealLaw, runs: list[Resampled]) -> float:
     """RMS of measured minus predicted force over all samples of ``runs`` [N]."""
     err = np.concatenate([r.force_n - law.force_n(r.velocity_m_s, r.gauge_pa) for r in runs])
@@ -296,6 +412,59 @@ def check_motion(r: Resampled) -> None:
                 f"{r.run.path}: column 5 (position_mm): the piston slides {word} during only {share:.1%} of the samples "
                 f"(faster than {MOVING_M_S * 1e3:g} mm/s); a friction run must push in and pull out"
             )
+
+
+def force_noise_n(runs: list[Resampled]) -> float:
+    """The load cell's sample noise [N]: a robust spread of the sample-to-sample force steps (MAD of
+    the first differences within segments, over sqrt 2); the force itself moves little in 10 ms."""
+    steps = np.concatenate([np.diff(seg.force_n) for r in runs for seg in r.segments])
+    if steps.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(steps - np.median(steps))) / math.sqrt(2.0))
+
+
+def check_inputs(seal: str, runs: list[Resampled], bore_mm: float | None) -> list[str]:
+    """Refuse runs without a force signal or whose force falls with pressure everywhere (RealDataError);
+    return warnings for files whose force/pressure ratio is off the seal's others or the bore's."""
+    for r in runs:
+        f = r.run.force_n
+        if float(np.ptp(f)) == 0.0:
+            raise RealDataError(f"{r.run.path}: column 7 (force_n) is {f[0]:g} N in every row: no load-cell signal to fit")
+    ratios = {}
+    for r in runs:
+        p = float(np.median(r.run.gauge_pa))
+        if p > 0.2e5:  # below 0.2 bar gauge the pressure force is too small to compare
+            ratios[r.run.path] = float(np.median(r.run.force_n)) / p
+    if ratios and all(v <= 0 for v in ratios.values()):
+        raise RealDataError(
+            f"seal {seal!r}: column 7 (force_n): the rod force falls as the pressure rises in every file "
+            f"(median force {min(float(np.median(r.run.force_n)) for r in runs):.1f} N): is its sign flipped?"
+        )
+    warnings = []
+    nominal = None if bore_mm is None else math.pi * (bore_mm * 1e-3) ** 2 / 4.0
+    for r in runs:
+        median = float(np.median(r.gauge_pa)) / 1e5
+        if abs(median - r.run.nominal_bar) > 0.25 + 0.1 * r.run.nominal_bar:
+            warnings.append(
+                f"{r.run.path.name}: the median gauge pressure (column 6) is {median:.2f} bar, its name says "
+                f"{r.run.nominal_bar:g}: wrong file name, or the columns swapped?"
+            )
+        if r.run.path not in ratios:
+            continue
+        ratio = ratios[r.run.path]
+        others = [v for k, v in ratios.items() if k != r.run.path and v > 0]
+        ref, what = (float(np.median(others)), "the seal's other files") if len(others) >= 2 else (nominal, "the nominal bore")
+        if ratio <= 0:
+            warnings.append(
+                f"{r.run.path.name}: the median rod force (column 7) is {float(np.median(r.run.force_n)):.1f} N at "
+                f"{float(np.median(r.run.gauge_pa)) / 1e5:.2f} bar: the force falls as the pressure rises (sign flipped?)"
+            )
+        elif ref is not None and abs(ratio / ref - 1.0) > AREA_SPREAD:
+            warnings.append(
+                f"{r.run.path.name}: force over pressure (columns 7 and 6) is {ratio * 1e6:.1f} mm², against "
+                f"{ref * 1e6:.1f} mm² for {what}: swapped or scaled columns?"
+            )
+    return warnings
 
 
 def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: float | None, bore_source: str) -> SealAnalysis:
@@ -317,18 +486,28 @@ def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: 
         )
     for r in runs:
         check_motion(r)
-    notes = []
-    for r in runs:
-        median = float(np.median(r.gauge_pa)) / 1e5
-        if abs(median - r.run.nominal_bar) > 0.25 + 0.1 * r.run.nominal_bar:
-            notes.append(f"{r.run.path.name}: the median gauge pressure is {median:.2f} bar, its name says {r.run.nominal_bar:g}")
+    warnings = check_inputs(seal, runs, bore_mm)
+    notes: list[str] = []
     fits: dict[str, ModelFit] = {}
     for effects in MODELS:
         law, on_bound = fit_law(effects, train)
+        if not law.area_m2 > 0:
+            raise RealDataError(
+                f"seal {seal!r} ({files}): column 7 (force_n): the rod force does not grow with the pressure "
+                f"(the fitted effective area is {law.area_m2:g} m^2): is the force's sign flipped, or the columns swapped?"
+            )
         name = model_name(effects)
-        fits[name] = ModelFit(name, effects, law, rms_n(law, train), rms_n(law, held), on_bound)
+        intervals, flagged = law_intervals(effects, law, train)
+        fits[name] = ModelFit(name, effects, law, rms_n(law, train), rms_n(law, held), on_bound, intervals, flagged)
     ranking = tuple(sorted(fits, key=lambda n: (round(fits[n].holdout_rms_n, 3), len(fits[n].effects))))  # ties: simpler first
-    a = SealAnalysis(seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, ())
+    noise = force_noise_n(held)
+    a = SealAnalysis(seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, (), (), noise)
+    if a.best.holdout_rms_n > HOLDOUT_RATIO * max(a.best.train_rms_n, noise):
+        warnings.append(
+            f"the held-out {holdout_bar:g} bar run is predicted {a.best.holdout_rms_n / max(a.best.train_rms_n, noise):.0f}x "
+            f"worse than the fitted ones ({a.best.holdout_rms_n:.1f} against {a.best.train_rms_n:.2f} N RMS): "
+            "is it the same seal, are its columns right?"
+        )
     area = a.best.law.area_m2
     if a.nominal_area_m2 is not None:
         ratio = area / a.nominal_area_m2
@@ -354,7 +533,14 @@ def analyse_seal(seal: str, runs: list[Resampled], holdout_bar: float, bore_mm: 
     for n in shown:
         if "stribeck_m_s" in fits[n].on_bound:
             notes.append(f"{n}: the Stribeck speed v_s ended on its search bound {list(STRIBECK_BOUNDS_M_S)} m/s")
-    return SealAnalysis(seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, tuple(notes))
+    for n in shown:
+        for flag in fits[n].not_identifiable:
+            which = " and ".join(PARAM_WORDS[x] for x in flag["params"])
+            r = "" if flag["correlation"] is None else f" (correlation {flag['correlation']:+.2f})"
+            notes.append(f"{n}: {which} {'is' if len(flag['params']) == 1 else 'are'} not identifiable{r}: {flag['why']}")
+    return SealAnalysis(
+        seal, bore_mm, bore_source, tuple(runs), holdout_bar, train_bar, fits, ranking, tuple(notes), tuple(warnings), noise
+    )
 
 
 def band_drift(r: Resampled) -> float | None:

@@ -31,6 +31,7 @@ from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
 from lab.params import AirParams, RobotParams, load_params
+from lab.realdata.intervals import Z95, residual_inflation
 from lab.realdata.readers import ChamberRun, RealDataError, resample_chamber
 from lab.sim.effects.leakage import LEAK_LAWS, leak_mass_flow_kg_s
 
@@ -53,6 +54,8 @@ class LawFit:
     train_rms_pa: float
     holdout_rms_pa: float
     decay_pa_s_at_ref: float  #: -dp/dt at 5 bar gauge in this chamber [Pa/s]
+    kappa_ci95: tuple[float, float] = (math.nan, math.nan)  #: 95 % interval of kappa (fit's Jacobian)
+    p0_ci95_pa: tuple[float, float] = (math.nan, math.nan)  #: 95 % interval of p0 [Pa]
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,6 +182,16 @@ def _initial_kappa(law: str, t: np.ndarray, p_abs: np.ndarray, air: AirParams, n
 
 def fit_law(law: str, t: np.ndarray, p_abs: np.ndarray, air: AirParams, n: float = 1.0) -> tuple[float, float]:
     """``(kappa, p0_pa)`` of ``law`` by least squares on the trajectory through the samples ``(t, p_abs)``."""
+    kappa, p0, _, _ = fit_law_intervals(law, t, p_abs, air, n)
+    return kappa, p0
+
+
+def fit_law_intervals(
+    law: str, t: np.ndarray, p_abs: np.ndarray, air: AirParams, n: float = 1.0
+) -> tuple[float, float, tuple[float, float], tuple[float, float]]:
+    """:func:`fit_law` and the 95 % intervals of kappa and p0 from the fit's Jacobian: ``cov = inflation
+    s^2 (J^T J)^-1``, the inflation counting the neighbouring samples that share one residual
+    (:func:`lab.realdata.intervals.residual_inflation`), kappa's interval taken on log kappa."""
     k0 = _initial_kappa(law, t, p_abs, air, n)
     scale = 1e3  # the initial pressure is fitted in kPa around the first sample
 
@@ -186,7 +199,17 @@ def fit_law(law: str, t: np.ndarray, p_abs: np.ndarray, air: AirParams, n: float
         return simulate(law, math.exp(z[1]), p_abs[0] + scale * z[0], t, air, n) - p_abs
 
     res = least_squares(resid, [0.0, math.log(k0)], x_scale=[1.0, 1.0], diff_step=[1e-4, 1e-4], xtol=1e-10, ftol=1e-10)
-    return math.exp(res.x[1]), float(p_abs[0] + scale * res.x[0])
+    kappa, p0 = math.exp(res.x[1]), float(p_abs[0] + scale * res.x[0])
+    r, jac = res.fun, res.jac
+    s2 = float(r @ r) / max(len(r) - 2, 1)
+    cov = residual_inflation(r, 2) * s2 * np.linalg.pinv(jac.T @ jac)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return (
+        kappa,
+        p0,
+        (kappa * math.exp(-Z95 * sd[1]), kappa * math.exp(Z95 * sd[1])),
+        (p0 - Z95 * scale * sd[0], p0 + Z95 * scale * sd[0]),
+    )
 
 
 def analyse_chamber(run: ChamberRun, params: RobotParams | None = None, polytropic_n: float = 1.0) -> ChamberAnalysis:
@@ -206,7 +229,7 @@ def analyse_chamber(run: ChamberRun, params: RobotParams | None = None, polytrop
     k = split - start
     fits = {}
     for law in LEAK_LAWS:
-        kappa, p0 = fit_law(law, tt[:k], pt[:k], air, polytropic_n)
+        kappa, p0, kappa_ci, p0_ci = fit_law_intervals(law, tt[:k], pt[:k], air, polytropic_n)
         model = simulate(law, kappa, p0, tt, air, polytropic_n)
         fits[law] = LawFit(
             law=law,
@@ -215,6 +238,8 @@ def analyse_chamber(run: ChamberRun, params: RobotParams | None = None, polytrop
             train_rms_pa=float(np.sqrt(np.mean((model[:k] - pt[:k]) ** 2))),
             holdout_rms_pa=float(np.sqrt(np.mean((model[k:] - pt[k:]) ** 2))),
             decay_pa_s_at_ref=-pressure_rate_pa_s(law, kappa, air.p_atm_pa + REFERENCE_GAUGE_PA, air, polytropic_n),
+            kappa_ci95=kappa_ci,
+            p0_ci95_pa=p0_ci,
         )
     ranking = tuple(sorted(fits, key=lambda name: fits[name].holdout_rms_pa))
     constant = float(np.sqrt(np.mean((pt[k:] - np.mean(pt[:k])) ** 2)))

@@ -1,4 +1,5 @@
-"""The outputs of ``real-data``: JSON documents, figures (PNG bytes) and self-contained HTML reports.
+"""The outputs of ``real-data``: JSON documents, honest one-line summaries and self-contained HTML reports
+(the figures are :mod:`lab.realdata.figures`').
 
 ``friction.json`` / ``friction.html`` for :mod:`lab.realdata.friction_fit`, ``leakage.json`` /
 ``leakage.html`` for :mod:`lab.realdata.leakage_fit`. Everything is rendered in memory first;
@@ -8,9 +9,7 @@ so a failure leaves the directory as it was.
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import json
 import math
 from pathlib import Path
@@ -20,8 +19,9 @@ import numpy as np
 from lab.params import RobotParams, load_params
 from lab.realdata import friction_fit as ff
 from lab.realdata import leakage_fit as lf
+from lab.realdata.figures import friction_figures, leakage_figures
 from lab.realdata.readers import GAP_FACTOR, VELOCITY_POLYORDER
-from lab.report_files import write_text_atomic
+from lab.report_files import figures_html, write_texts_atomic
 
 FRICTION_FORMAT = "lab-real-data-friction/1"
 LEAKAGE_FORMAT = "lab-real-data-leakage/1"
@@ -46,18 +46,36 @@ def _finite(x: float | None) -> float | None:
 
 
 def seal_summary(a: ff.SealAnalysis) -> str:
-    """One sentence: the best model against Coulomb friction at the held-out pressure, and the effect."""
+    """One sentence, the verdict first: whether any model beats Coulomb friction at the held-out pressure by
+    more than the data's noise, by how much, and how much of that the best single effect removes
+    ("most" only above half; a difference within the noise is "no difference")."""
     best, base = a.best, a.baseline
+    where = f"{a.seal} at the held-out {a.holdout_bar:g} bar"
+    if not a.beats_coulomb:
+        text = (
+            f"{where}: no model beats Coulomb friction ({base.holdout_rms_n:.2f} N RMS) by more than the data's "
+            f"noise ({a.noise_n:.2f} N)"
+        )
+        if best.name != ff.BASELINE:
+            text += f"; the best, {best.name}, makes no difference ({best.holdout_rms_n:.2f} N)"
+        return text
     text = (
-        f"{a.seal} at the held-out {a.holdout_bar:g} bar: best {best.name} {best.holdout_rms_n:.2f} N RMS, "
-        f"Coulomb {base.holdout_rms_n:.2f} N (margin {a.margin_n:.2f} N, {a.margin_pct:.0f} %)"
+        f"{where}: best {best.name} {best.holdout_rms_n:.2f} N RMS, Coulomb {base.holdout_rms_n:.2f} N "
+        f"(margin {a.margin_n:.2f} N, {a.margin_pct:.0f} %; noise {a.noise_n:.2f} N)"
     )
     dom = a.dominant_effect
     if dom is None:
-        return text + "; no effect added alone to Coulomb friction lowers the held-out error"
+        return text + "; no effect added alone to Coulomb friction makes a difference beyond the noise"
     red = a.reduction_alone_n(dom)
-    share = f", {100 * red / a.margin_n:.0f} % of the gap" if a.margin_n > 0 else ""
-    return text + f"; {ff.EFFECT_WORDS[dom].split(' (')[0]} removes most: {red:.2f} N{share}"
+    share = red / a.margin_n
+    words = ff.EFFECT_WORDS[dom].split(" (")[0]
+    if share > 0.5:
+        return text + f"; {words} removes most of the gap: {red:.2f} N, {100 * share:.0f} %"
+    return text + f"; the best single effect, {words}, removes {red:.2f} N, {100 * share:.0f} % of the gap"
+
+
+def _flagged(fit: ff.ModelFit) -> set[str]:
+    return {p for flag in fit.not_identifiable for p in flag["params"]}
 
 
 def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | None = None) -> dict:
@@ -97,6 +115,8 @@ def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | Non
                     "train_rms_n": f.train_rms_n,
                     "holdout_rms_n": f.holdout_rms_n,
                     "on_bound": list(f.on_bound),
+                    "ci95": f.intervals,
+                    "not_identifiable": list(f.not_identifiable),
                 }
                 for name, f in a.fits.items()
             },
@@ -106,6 +126,8 @@ def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | Non
             "coulomb_holdout_rms_n": a.baseline.holdout_rms_n,
             "margin_n": a.margin_n,
             "margin_pct": a.margin_pct,
+            "noise_n": a.noise_n,
+            "beats_coulomb": a.beats_coulomb,
             "effects_alone": {e: {"reduction_n": a.reduction_alone_n(e), "words": ff.EFFECT_WORDS[e]} for e in ff.EFFECTS},
             "dominant_effect": None
             if dom is None
@@ -123,9 +145,11 @@ def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | Non
             "scaled_to_arm": {"model": best.name, "bore_used": bore_how, **scaled, "coulomb_model": scaled_c},
             "summary": seal_summary(a),
             "notes": list(a.notes),
+            "warnings": list(a.warnings),
         }
     return {
         "format": FRICTION_FORMAT,
+        "warnings": [f"{a.seal}: {w}" for a in analyses for w in a.warnings],
         "source": SOURCE,
         "holdout_bar": holdout,
         "method": {
@@ -142,6 +166,11 @@ def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | Non
             "smoothing_bounds_m_s": list(ff.SMOOTHING_BOUNDS_M_S),
             "stribeck_bounds_m_s": list(ff.STRIBECK_BOUNDS_M_S),
             "rms": "measured minus predicted rod force over every resampled sample of the held-out runs [N]",
+            "ci95": "95 % intervals from the fit's Jacobian (the linear parameters and the log speeds), inflated by "
+            "the residual's lag-1 autocorrelation (1+rho)/(1-rho); a non-negative parameter's interval stops at 0; "
+            f"two parameters correlated beyond {ff.CORRELATION_LIMIT} are reported as not identifiable",
+            "noise": "the load cell's sample noise on the held-out runs (MAD of the sample-to-sample steps / sqrt 2): "
+            "a difference of held-out RMS below it is no difference",
             "scaling": "friction per unit of seal perimeter: F_C, F_S, b times D_arm/D, mu_L times D/D_arm; "
             "joint torque tau = r F by lab.sim.effects.friction.Friction.from_piston",
         },
@@ -149,96 +178,10 @@ def friction_document(analyses: list[ff.SealAnalysis], params: RobotParams | Non
     }
 
 
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=85)
-    return buf.getvalue()
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def friction_figures(analyses: list[ff.SealAnalysis]) -> list[tuple[str, bytes]]:
-    """(caption, PNG) per seal: the hysteresis loops, friction against position, measured and predicted;
-    then the held-out RMS of every model."""
-    plt = _plt()
-    out = []
-    for a in analyses:
-        runs = sorted(a.runs, key=lambda r: r.run.nominal_bar)
-        best, base = a.best.law, a.baseline.law
-        fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 3.6), squeeze=False, sharey=True)
-        for ax, r in zip(axes[0], runs):
-            x, p, f = r.position_m * 1e3, r.gauge_pa, r.force_n
-            offset = best.area_m2 * p  # the pressure force of the best model, taken off everything
-            ax.plot(x, f - offset, ".", color="0.6", ms=1.2, label="measured")
-            for seg in r.segments:
-                xs = seg.position_m * 1e3
-                ax.plot(
-                    xs, base.force_n(seg.velocity_m_s, seg.gauge_pa) - best.area_m2 * seg.gauge_pa, "--", color="tab:red", lw=0.7
-                )
-                ax.plot(xs, best.friction_n(seg.velocity_m_s, seg.gauge_pa), "-", color="tab:blue", lw=0.9)
-            held = r.run.nominal_bar == a.holdout_bar
-            rms = a.best.holdout_rms_n if held else ff.rms_n(best, [r])
-            ax.set_title(
-                f"{r.run.nominal_bar:g} bar{' (held out)' if held else ''}: best {rms:.2f} N rms",
-                fontsize=9,
-                color="tab:purple" if held else "black",
-            )
-            ax.set_xlabel("position [mm] (+ = pushed in)")
-            ax.grid(alpha=0.3)
-        axes[0, 0].set_ylabel("F - A_eff p [N]")
-        axes[0, 0].plot([], [], "-", color="tab:blue", label=f"best: {a.best.name}")
-        axes[0, 0].plot([], [], "--", color="tab:red", label="Coulomb")
-        axes[0, 0].legend(fontsize=7, loc="best")
-        fig.suptitle(f"{a.seal}: friction loops, fitted on {', '.join(f'{b:g}' for b in a.train_bar)} bar", fontsize=10)
-        fig.tight_layout()
-        out.append(
-            (
-                f"{a.seal}: measured rod force minus the best model's pressure force A_eff p (grey), the best model's "
-                f"friction (blue) and Coulomb friction's prediction (red dashed), at every pressure; "
-                f"the {a.holdout_bar:g} bar panel was not used in the fit",
-                _png(fig),
-            )
-        )
-        plt.close(fig)
-    if analyses:
-        names = list(ff.model_name(e) for e in ff.MODELS)
-        fig, ax = plt.subplots(figsize=(9.0, 3.8))
-        width = 0.8 / len(analyses)
-        for k, a in enumerate(analyses):
-            ax.bar(np.arange(len(names)) + k * width, [a.fits[n].holdout_rms_n for n in names], width, label=a.seal)
-        ax.set_xticks(np.arange(len(names)) + 0.4 - width / 2)
-        ax.set_xticklabels(
-            [n.replace("coulomb", "C").replace("viscous", "v").replace("stribeck", "S").replace("load", "mu_L") for n in names],
-            fontsize=8,
-        )
-        ax.set_ylabel(f"held-out RMS at {analyses[0].holdout_bar:g} bar [N]")
-        ax.grid(alpha=0.3, axis="y")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        out.append(("Held-out RMS force error of every model (C Coulomb, v viscous, S Stribeck, mu_L pressure term)", _png(fig)))
-        plt.close(fig)
-    return out
-
-
 _STYLE = """<style>body{font-family:sans-serif;max-width:64em;margin:2em auto;line-height:1.4}
 table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:.2em .5em;font-size:.9em}
-td.num{text-align:right}tr.best td{background:#e6f0ff}img{max-width:100%}figcaption{font-size:.9em;color:#444}</style>"""
-
-
-def _figs(figures: list[tuple[str, bytes]]) -> str:
-    e = html.escape
-    return "".join(
-        f'<figure><img src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}" alt="{e(cap)}">'
-        f"<figcaption>{e(cap)}</figcaption></figure>"
-        for cap, png in figures
-    )
+td.num{text-align:right}tr.best td{background:#e6f0ff}ul.warn{color:#a00}
+img{max-width:100%}figcaption{font-size:.9em;color:#444}</style>"""
 
 
 def _range(r: tuple[float, float], scale: float = 1.0, fmt: str = "{:g}") -> str:
@@ -249,6 +192,12 @@ def _vs(fit: ff.ModelFit) -> str:
     """v_s in mm/s where the model has a Stribeck term that is not zero."""
     law = fit.law
     return f"{law.stribeck_m_s * 1e3:.2f}" if "stribeck" in fit.effects and law.static_n > law.coulomb_n else "–"
+
+
+def _ni(fit: ff.ModelFit, param: str, fmt: str) -> str:
+    """A parameter's value, or "n.i." beside it where the data cannot determine it."""
+    text = format(getattr(fit.law, param), fmt)
+    return f"{text} (n.i.)" if param in _flagged(fit) else text
 
 
 def _run_notes(doc: dict) -> str:
@@ -266,12 +215,26 @@ def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
         rows = "".join(
             f"<tr{' class=best' if n == a.best.name else ''}><td>{k + 1}</td><td>{e(n)}</td><td>{e(MODEL_WORDS.get(n, n))}</td>"
             f"<td class=num>{a.fits[n].holdout_rms_n:.3f}</td><td class=num>{a.fits[n].train_rms_n:.3f}</td>"
-            f"<td class=num>{a.fits[n].law.area_m2 * 1e6:.2f}</td><td class=num>{a.fits[n].law.coulomb_n:.2f}</td>"
+            f"<td class=num>{a.fits[n].law.area_m2 * 1e6:.2f}</td><td class=num>{_ni(a.fits[n], 'coulomb_n', '.2f')}</td>"
             f"<td class=num>{a.fits[n].law.static_n:.2f}</td><td class=num>{_vs(a.fits[n])}</td>"
-            f"<td class=num>{a.fits[n].law.viscous_n_s_m:.1f}</td><td class=num>{a.fits[n].law.load_coeff:.4f}</td>"
+            f"<td class=num>{_ni(a.fits[n], 'viscous_n_s_m', '.1f')}</td><td class=num>{a.fits[n].law.load_coeff:.4f}</td>"
             f"<td class=num>{a.fits[n].law.smoothing_m_s * 1e3:.2f}</td></tr>"
             for k, n in enumerate(a.ranking)
         )
+        intervals = "".join(
+            f"<tr><td>{e(n)}</td><td>{e(ff.PARAM_WORDS[p])}</td><td class=num>{getattr(a.fits[n].law, p):.4g}</td>"
+            f"<td class=num>{lo:.4g} – {hi:.4g}</td><td>{'not identifiable' if p in _flagged(a.fits[n]) else ''}</td></tr>"
+            for n in dict.fromkeys((a.best.name, ff.BASELINE))
+            for p, (lo, hi) in a.fits[n].intervals.items()
+        )
+        flags = "".join(
+            f"<li>{e(n)}: {e(' and '.join(ff.PARAM_WORDS[p] for p in f['params']))} not identifiable"
+            + ("" if f["correlation"] is None else f", correlation {f['correlation']:+.3f}")
+            + f": {e(f['why'])}</li>"
+            for n in a.ranking
+            for f in a.fits[n].not_identifiable
+        )
+        warnings = "".join(f"<li>{e(w)}</li>" for w in a.warnings)
         effects = "".join(
             f"<tr><td>{e(x)}</td><td>{e(ff.EFFECT_WORDS[x])}</td><td class=num>{a.reduction_alone_n(x):+.3f}</td></tr>"
             for x in ff.EFFECTS
@@ -300,11 +263,16 @@ def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
         )
         parts.append(f"""<h2>{e(a.seal)}</h2>
 <p><b>{e(seal_summary(a))}.</b></p>
+{f"<h3>Warnings: the inputs look wrong</h3><ul class=warn>{warnings}</ul>" if warnings else ""}
 <p>Bore: {"unknown" if a.bore_mm is None else f"{a.bore_mm:g} mm"} ({e(a.bore_source)}); fitted effective area
 {area["fitted_m2"] * 1e6:.2f} mm²{ratio}.</p>
 <table><tr><th>rank</th><th>model</th><th></th><th>held-out RMS [N]</th><th>fit RMS [N]</th><th>A<sub>eff</sub> [mm²]</th>
 <th>F<sub>C</sub> [N]</th><th>F<sub>S</sub> [N]</th><th>v<sub>s</sub> [mm/s]</th><th>b [N·s/m]</th><th>μ<sub>L</sub></th>
 <th>v<sub>eps</sub> [mm/s]</th></tr>{rows}</table>
+<p>95 % intervals of the best model's and Coulomb friction's parameters ({e(doc["method"]["ci95"])}); "n.i." in the
+table above marks a parameter the data cannot determine (its value there is one of many that fit as well):</p>
+<table><tr><th>model</th><th>parameter</th><th>value (SI)</th><th>95 % interval</th><th></th></tr>{intervals}</table>
+{f"<ul>{flags}</ul>" if flags else ""}
 <p>Each effect added alone to Coulomb friction (held-out RMS of Coulomb minus that of Coulomb + the effect):</p>
 <table><tr><th>effect</th><th>meaning</th><th>reduction [N]</th></tr>{effects}</table>
 <p>The best model scaled to our arm's {1e3 * s["arm_bore_m"]:.1f} mm bore (per unit of seal perimeter, from the
@@ -334,7 +302,7 @@ models are ranked by the RMS error of that prediction. Velocity: {e(method["velo
 ({e(method["velocity"]["gap"])}).</p>
 {"".join(parts)}
 {_run_notes(doc)}
-{_figs(friction_figures(analyses))}
+{figures_html(friction_figures(analyses))}
 </body></html>
 """
 
@@ -355,8 +323,10 @@ def leakage_document(
             ratio = None if base is None else f.kappa / base.fits[law].kappa
             laws[law] = {
                 "kappa": f.kappa,
+                "kappa_ci95": list(f.kappa_ci95),
                 "kappa_units": f"{lf.COEFF_UNITS[law]} per m^3 of chamber (C / V)",
                 "p0_pa": f.p0_pa,
+                "p0_ci95_pa": list(f.p0_ci95_pa),
                 "train_rms_kpa": f.train_rms_pa / 1e3,
                 "holdout_rms_kpa": f.holdout_rms_pa / 1e3,
                 "decay_kpa_s_at_5bar": f.decay_pa_s_at_ref / 1e3,
@@ -412,58 +382,14 @@ def chamber_summary(a: lf.ChamberAnalysis, base: lf.ChamberAnalysis | None) -> s
     order = " < ".join(f"{law} {a.fits[law].holdout_rms_pa / 1e3:.3f}" for law in a.ranking)
     text = f"{a.material}: held-out RMS [kPa] {order}"
     if not a.distinguishable():
-        text += " (within one sensor step: not distinguishable)"
+        text += " (within one sensor step: no difference between the laws)"
+    if a.best.holdout_rms_pa >= a.constant_rms_pa:
+        text += "; no law predicts the second half better than a constant pressure"
+    k = a.fits["linear"]
+    text += f"; linear kappa {k.kappa:.3g} (95 % {k.kappa_ci95[0]:.3g}-{k.kappa_ci95[1]:.3g})"
     if base is not None and base is not a:
         text += f"; linear leak {a.fits['linear'].kappa / base.fits['linear'].kappa:.3g} x {base.material}'s"
     return text
-
-
-def leakage_figures(analyses: list[lf.ChamberAnalysis], params: RobotParams | None = None) -> list[tuple[str, bytes]]:
-    plt = _plt()
-    air = (params or load_params()).air
-    colours = {"linear": "tab:blue", "laminar": "tab:orange", "orifice": "tab:green"}
-    n = len(analyses)
-    cols = min(n, 3)
-    rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.3 * rows), squeeze=False)
-    for ax, a in zip(axes.flat, analyses):
-        t, p = a.t_s, a.gauge_pa
-        ax.plot(t, p / 1e5, ".", color="0.6", ms=1.5, label="measured")
-        tt = t[a.start : a.stop]
-        for law, f in a.fits.items():
-            model = lf.simulate(law, f.kappa, f.p0_pa, tt, air, a.polytropic_n) - air.p_atm_pa
-            ax.plot(tt, model / 1e5, "-", color=colours[law], lw=1.0, label=f"{law} {f.holdout_rms_pa / 1e3:.2f} kPa")
-        ax.axvline(t[a.split], color="k", lw=0.7, ls=":")
-        ax.set_title(f"{a.material} (best {a.best.law})", fontsize=9)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("gauge [bar]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
-    for ax in list(axes.flat)[n:]:
-        ax.axis("off")
-    fig.tight_layout()
-    out = [
-        (
-            "Chamber pressure (grey) and each leak law fitted on the first half of the decay (left of the dotted line), "
-            "predicting the second; legend: held-out RMS",
-            _png(fig),
-        )
-    ]
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7.0, 3.6))
-    names = [a.material for a in analyses]
-    ax.bar(names, [a.fits["linear"].decay_pa_s_at_ref / 1e3 for a in analyses], color="tab:blue")
-    lo, hi = lf.MODEL_RANGES["decay_kpa_s"]
-    ax.axhspan(lo, hi, color="tab:red", alpha=0.2, label="MODEL.md §7.6 (arm, mid volume)")
-    ax.set_yscale("log")
-    ax.set_ylabel("decay at 5 bar gauge [kPa/s]")
-    ax.tick_params(axis="x", labelrotation=30, labelsize=8)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    out.append(("Pressure decay rate at 5 bar gauge, linear law, against MODEL.md §7.6's range for the arm", _png(fig)))
-    plt.close(fig)
-    return out
 
 
 def leakage_html(analyses: list[lf.ChamberAnalysis], doc: dict, params: RobotParams | None = None) -> str:
@@ -479,7 +405,8 @@ def leakage_html(analyses: list[lf.ChamberAnalysis], doc: dict, params: RobotPar
             rows.append(
                 f"<tr{' class=best' if first else ''}><td>{e(a.material) if first else ''}</td><td>{k + 1}</td><td>{law}</td>"
                 f"<td class=num>{f['holdout_rms_kpa']:.3f}</td><td class=num>{f['train_rms_kpa']:.3f}</td>"
-                f"<td class=num>{f['kappa']:.4g}</td><td class=num>{ratio}</td><td class=num>{f['decay_kpa_s_at_5bar']:.4g}</td>"
+                f"<td class=num>{f['kappa']:.4g} ({f['kappa_ci95'][0]:.3g}–{f['kappa_ci95'][1]:.3g})</td>"
+                f"<td class=num>{ratio}</td><td class=num>{f['decay_kpa_s_at_5bar']:.4g}</td>"
                 f"<td class=num>{d['constant_holdout_rms_kpa']:.3f}</td></tr>"
             )
     scaled = "".join(
@@ -506,7 +433,7 @@ def leakage_html(analyses: list[lf.ChamberAnalysis], doc: dict, params: RobotPar
 chambers have the same volume.</p>
 <ul>{summaries}</ul>
 <table><tr><th>chamber</th><th>rank</th><th>law</th><th>held-out RMS [kPa]</th><th>fit RMS [kPa]</th>
-<th>kappa = C/V</th><th>ratio to {e(base or "–")}</th><th>decay at 5 bar [kPa/s]</th>
+<th>kappa = C/V (95 % interval)</th><th>ratio to {e(base or "–")}</th><th>decay at 5 bar [kPa/s]</th>
 <th>constant pressure, held-out RMS [kPa]</th></tr>{"".join(rows)}</table>
 <p>kappa units per m³ of chamber: linear kg/(s·Pa), laminar kg/(s·Pa²), orifice m² (the area of (14)).</p>
 <h2>Beside MODEL.md §7.6 (linear law)</h2>
@@ -517,7 +444,7 @@ The slow chambers were measured near 7.5 bar: their 5 bar value is the law's.</p
 <table><tr><th>chamber</th><th>decay at 5 bar [kPa/s]</th><th>equivalent C<sub>LC</sub> in our chamber [kg/(s·Pa)]</th>
 {vol_head}</tr>{scaled}</table>
 <h2>Notes</h2><ul>{notes}</ul>
-{_figs(leakage_figures(analyses, params))}
+{figures_html(leakage_figures(analyses, params))}
 </body></html>
 """
 
@@ -533,8 +460,4 @@ def write_outputs(out_dir: str | Path, files: dict[str, str]) -> list[Path]:
     """Write ``{name: text}`` into ``out_dir`` (created), each file atomically; return the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, text in files.items():
-        write_text_atomic(out / name, text)
-        paths.append(out / name)
-    return paths
+    return write_texts_atomic({out / name: text for name, text in files.items()})
