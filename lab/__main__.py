@@ -17,6 +17,7 @@ from lab.sim.catalog import EXPERIMENTS, settings_fields
 from lab.sim.effects import EFFECTS, parse_effect
 from lab.sim.experiments import PLANTS, TORQUE_CONTROLLERS, PlantSettings
 from lab.sim.motion_experiments import OUTER_LOOPS
+from lab.sim.simulator import reporting_progress
 
 BOOL_WORDS = {"true": True, "1": True, "yes": True, "on": True, "false": False, "0": False, "no": False, "off": False}
 
@@ -182,7 +183,8 @@ def cmd_simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> i
     except ValueError as e:
         parser.error(str(e))
     try:
-        result, meta = experiment.run(settings, plant, args.seed)
+        with reporting_progress():
+            result, meta = experiment.run(settings, plant, args.seed)
     except ValueError as e:
         parser.error(str(e))
     write_run(args.out, result.columns, meta)

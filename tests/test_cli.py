@@ -294,6 +294,10 @@ BAD = [
     ("controller-for-valve", "valve_fill", ["--out", "{d}/x.csv", "--controller", "proportional"], ["--controller"]),
     ("unknown-controller", "torque_sine", ["--out", "{d}/x.csv", "--controller", "bogus"], ["--controller", "bogus"]),
     ("seed-not-int", "torque_sine", ["--out", "{d}/x.csv", "--seed", "abc"], ["--seed", "abc"]),
+    # issue 13 item 9: what would not fit in memory is refused before it runs
+    ("duration-too-long", "torque_sine", ["--out", "{d}/x.csv", "--duration", "1e6"], ["1e+06 s", "500000 ticks"]),
+    ("duration-too-long-arm", "trajectory", ["--out", "{d}/x.csv", "--duration", "1e6"], ["1e+06 s", "500000 ticks"]),
+    ("substeps-too-many", "torque_sine", ["--out", "{d}/x.csv", "--set", "substeps=100000000"], ["substeps", "10000"]),
 ]
 
 

@@ -286,3 +286,25 @@ def test_too_short_duration_is_rejected(params, arm):
     plant = locked_plant(params, arm)
     with pytest.raises(ValueError, match="duration"):
         Simulator(plant, quiet(params), RATE_HZ).run(fill_start(params, plant), 0.001, lambda m: ([0.0] * 3, []))
+
+
+def test_a_long_run_reports_progress_and_a_huge_one_is_refused(params, arm, monkeypatch, capsys):
+    """Issue 13 item 9: inside ``reporting_progress`` a run past PROGRESS_AFTER_S of wall time
+    prints its progress on stderr; a run beyond MAX_RUN_TICKS is refused before it starts."""
+    from lab.sim import simulator
+
+    plant = locked_plant(params, arm)
+    x0 = fill_start(params, plant)
+    sim = Simulator(plant, Sensors(params.sensors, 0), RATE_HZ)
+    policy = lambda m: ([1.0, 0.0, 0.0], [])  # noqa: E731
+    sim.run(x0, 0.6, policy)
+    assert capsys.readouterr().err == "", "no progress outside reporting_progress"
+    monkeypatch.setattr(simulator, "PROGRESS_AFTER_S", 0.0)
+    with simulator.reporting_progress():
+        sim.run(x0, 0.6, policy)
+    lines = capsys.readouterr().err.splitlines()
+    assert lines and all(line.startswith("simulating: t = ") for line in lines), lines
+    with pytest.raises(ValueError, match="at most 500000 ticks"):
+        sim.run(x0, (simulator.MAX_RUN_TICKS + 1) / RATE_HZ, policy)
+    with pytest.raises(ValueError, match="substeps"):
+        Simulator(plant, Sensors(params.sensors, 0), RATE_HZ, simulator.MAX_SUBSTEPS + 1).run(x0, 0.1, policy)

@@ -25,6 +25,7 @@ import pinocchio as pin
 
 from lab import ROBOT_DESCRIPTION_DIR
 from lab.errors import ParameterError
+from lab.model.rigid_body import rigid_body_coefficients
 
 DEFAULT_URDF = ROBOT_DESCRIPTION_DIR / "pneumatic_3r.urdf"
 
@@ -97,6 +98,8 @@ class ArmModel:
         self.effort_nm: np.ndarray = model.effortLimit.copy()
         self.velocity_rad_s: np.ndarray = model.velocityLimit.copy()
         self._zero = np.zeros(model.nv)
+        #: the compiled core's form of this rigid body (lab.model.rigid_body), read from the model once
+        self.coefficients: np.ndarray = rigid_body_coefficients(model, self._tip_id)
         self._iu = np.triu_indices(model.nv, 1)
 
     # ------------------------------------------------------------------ dynamics

@@ -9,7 +9,11 @@ on plain floats: they run inside the plant's derivative.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
+import numpy as np
+
+from lab.jit import kernel
 from lab.params import AirParams, Poly, ValveParams
 
 #: The plant extends the surfaces this fraction of (P_s - P_atm) beyond the band, then clamps (§8.3).
@@ -56,6 +60,50 @@ def port_factors_w(
     return e[0] + (e[1] + e[2] * pa) * pa, r * (c[0] + (c[1] + c[2] * x) * x)
 
 
+#: Layout of a valve's coefficient array (the compiled core's form of :class:`ValveParams`).
+V_FILL_A, V_FILL_B, V_EXHAUST_A, V_EXHAUST_B, V_I_MAX, V_GAMMA, V_PS0 = 0, 3, 6, 9, 12, 13, 14
+V_SIZE = 15
+
+
+@lru_cache(maxsize=64)
+def _valve_array(valve: ValveParams) -> np.ndarray:
+    v = np.zeros(V_SIZE)
+    v[V_FILL_A : V_FILL_A + 3] = valve.fill_a_w
+    v[V_FILL_B : V_FILL_B + 3] = valve.fill_b_w
+    v[V_EXHAUST_A : V_EXHAUST_A + 3] = valve.exhaust_a_w
+    v[V_EXHAUST_B : V_EXHAUST_B + 3] = valve.exhaust_b_w
+    v[V_I_MAX], v[V_GAMMA], v[V_PS0] = valve.i_max_ma, valve.gamma, valve.p_supply_nominal_pa
+    v.flags.writeable = False
+    return v
+
+
+def valve_coefficients(valve: ValveParams) -> np.ndarray:
+    """The valve's surfaces, gamma, i_max and nominal supply as one array (read-only)."""
+    return _valve_array(valve)
+
+
+@kernel
+def flows_w(v, i_ma, pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa):
+    """(u_a, u_b) of :func:`chamber_flows_w` from the coefficient array ``v`` (compiled)."""
+    if i_ma == 0.0:
+        return 0.0, 0.0
+    pa = p_lo_pa if pa_pa < p_lo_pa else (p_hi_pa if pa_pa > p_hi_pa else pa_pa)
+    pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
+    r = ps_pa / v[V_PS0]
+    g = v[V_GAMMA]
+    if i_ma > 0.0:
+        s = min(i_ma / v[V_I_MAX], 1.0)
+        h = ((1.0 + g) - g * s) * s
+        x = pa / r
+        fa = r * (v[V_FILL_A] + (v[V_FILL_A + 1] + v[V_FILL_A + 2] * x) * x)
+        return h * fa, -h * (v[V_EXHAUST_B] + (v[V_EXHAUST_B + 1] + v[V_EXHAUST_B + 2] * pb) * pb)
+    s = min(-i_ma / v[V_I_MAX], 1.0)
+    h = ((1.0 + g) - g * s) * s
+    x = pb / r
+    fb = r * (v[V_FILL_B] + (v[V_FILL_B + 1] + v[V_FILL_B + 2] * x) * x)
+    return -h * (v[V_EXHAUST_A] + (v[V_EXHAUST_A + 1] + v[V_EXHAUST_A + 2] * pa) * pa), h * fb
+
+
 def chamber_flows_w(
     valve: ValveParams, i_ma: float, pa_pa: float, pb_pa: float, ps_pa: float, p_lo_pa: float, p_hi_pa: float
 ) -> tuple[float, float]:
@@ -63,26 +111,11 @@ def chamber_flows_w(
 
     i > 0: A fills, B exhausts; i < 0: A exhausts, B fills; i = 0: no flow. ``s = |i|/i_max``
     saturates at 1: the jet cannot deflect beyond full opening (the driver's own current
-    limit is the plant's option).
-    Written flat (it runs four times per joint per RK4 step); equal to :func:`port_factors_w`
-    times h(s), which the tests check.
+    limit is the plant's option). Pressures are clamped to ``[p_lo_pa, p_hi_pa]``. The plant's
+    compiled :func:`flows_w`; equal to :func:`port_factors_w` times h(s), which the tests check.
     """
-    if i_ma == 0.0:
-        return 0.0, 0.0
-    pa = p_lo_pa if pa_pa < p_lo_pa else (p_hi_pa if pa_pa > p_hi_pa else pa_pa)
-    pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
-    r = ps_pa / valve.p_supply_nominal_pa
-    if i_ma > 0.0:
-        s = min(i_ma / valve.i_max_ma, 1.0)
-        h = ((1.0 + valve.gamma) - valve.gamma * s) * s
-        c, e = valve.fill_a_w, valve.exhaust_b_w
-        x = pa / r
-        return h * r * (c[0] + (c[1] + c[2] * x) * x), -h * (e[0] + (e[1] + e[2] * pb) * pb)
-    s = min(-i_ma / valve.i_max_ma, 1.0)
-    h = ((1.0 + valve.gamma) - valve.gamma * s) * s
-    c, e = valve.fill_b_w, valve.exhaust_a_w
-    x = pb / r
-    return -h * (e[0] + (e[1] + e[2] * pa) * pa), h * r * (c[0] + (c[1] + c[2] * x) * x)
+    v = valve_coefficients(valve)
+    return flows_w(v, float(i_ma), float(pa_pa), float(pb_pa), float(ps_pa), float(p_lo_pa), float(p_hi_pa))
 
 
 def plant_band_pa(air: AirParams, ps_pa: float) -> tuple[float, float]:
@@ -140,6 +173,23 @@ def critical_pressure_ratio(k: float) -> float:
     return (2.0 / (k + 1.0)) ** (k / (k - 1.0))
 
 
+@kernel
+def orifice_flow(area_m2, p_up_pa, p_down_pa, t_up_k, k, r, regularise):
+    """Eq. (14) on plain floats (compiled): see :func:`orifice_mass_flow_kg_s`."""
+    sign = 1.0
+    if p_up_pa < p_down_pa:
+        p_up_pa, p_down_pa, sign = p_down_pa, p_up_pa, -1.0
+    scale = area_m2 * p_up_pa / math.sqrt(t_up_k)
+    ratio = p_down_pa / p_up_pa
+    if ratio <= (2.0 / (k + 1.0)) ** (k / (k - 1.0)):
+        return sign * scale * math.sqrt(k / r) * (2.0 / (k + 1.0)) ** ((k + 1.0) / (2.0 * (k - 1.0)))
+    c = math.sqrt(2.0 * k / (r * (k - 1.0)))
+    if 1.0 - ratio < regularise:
+        x = 1.0 - regularise
+        return sign * scale * c * math.sqrt(max(x ** (2.0 / k) - x ** ((k + 1.0) / k), 0.0)) * (1.0 - ratio) / regularise
+    return sign * scale * c * math.sqrt(max(ratio ** (2.0 / k) - ratio ** ((k + 1.0) / k), 0.0))
+
+
 def orifice_mass_flow_kg_s(
     area_m2: float, p_up_pa: float, p_down_pa: float, t_up_k: float, air: AirParams, regularise: float = 1e-3
 ) -> float:
@@ -148,20 +198,9 @@ def orifice_mass_flow_kg_s(
     Choked for ``p_down/p_up <= P_cr``. For ``1 - p_down/p_up < regularise`` the unchoked branch
     is replaced by its secant to zero flow at equal pressures (its slope is unbounded there).
     """
-    if p_up_pa < p_down_pa:
-        return -orifice_mass_flow_kg_s(area_m2, p_down_pa, p_up_pa, t_up_k, air, regularise)
-    k, r = air.k, air.r_gas_j_per_kg_k
-    scale = area_m2 * p_up_pa / math.sqrt(t_up_k)
-    ratio = p_down_pa / p_up_pa
-    if ratio <= critical_pressure_ratio(k):
-        return scale * math.sqrt(k / r) * (2.0 / (k + 1.0)) ** ((k + 1.0) / (2.0 * (k - 1.0)))
-
-    def unchoked(x: float) -> float:
-        return math.sqrt(2.0 * k / (r * (k - 1.0))) * math.sqrt(max(x ** (2.0 / k) - x ** ((k + 1.0) / k), 0.0))
-
-    if 1.0 - ratio < regularise:
-        return scale * unchoked(1.0 - regularise) * (1.0 - ratio) / regularise
-    return scale * unchoked(ratio)
+    return orifice_flow(
+        float(area_m2), float(p_up_pa), float(p_down_pa), float(t_up_k), air.k, air.r_gas_j_per_kg_k, float(regularise)
+    )
 
 
 def orifice_flows_w(

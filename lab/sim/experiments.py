@@ -17,7 +17,7 @@ from lab.params import N_JOINTS, RobotParams, load_params
 from lab.sim.effects import Friction, ValveDynamics, parse_effect
 from lab.sim.plant import Plant, PlantOptions, TableContact
 from lab.sim.sensors import Sensors
-from lab.sim.simulator import SimResult, Simulator
+from lab.sim.simulator import MAX_SUBSTEPS, SimResult, Simulator
 from lab.valve_file import read_valve_file
 
 ALL_JOINTS = (1, 2, 3)
@@ -70,7 +70,9 @@ class PlantSettings:
         _require(200.0 <= self.rate_hz <= 2000.0, "rate_hz", self.rate_hz, "must be in 200..2000 Hz")
         _require(2.0e5 <= self.p_supply_pa <= 1.2e6, "p_supply_pa", self.p_supply_pa, "must be an absolute 2e5..1.2e6 Pa")
         _require(0.0 < self.current_limit_ma <= 10.0, "current_limit_ma", self.current_limit_ma, "must be in (0, 10] mA")
-        _require(self.substeps >= 0, "substeps", self.substeps, "must be >= 0 (0 = automatic)")
+        _require(
+            0 <= self.substeps <= MAX_SUBSTEPS, "substeps", self.substeps, f"must be in 0..{MAX_SUBSTEPS} (0 = automatic)"
+        )
 
 
 @dataclass(frozen=True)

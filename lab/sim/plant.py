@@ -5,6 +5,10 @@ each effect's own states in the order the effects are given. The held current en
 input; ``derivative`` is a pure function of (t, x, i_cmd). Locked joints keep q and qd fixed
 (the paper's "robot held stationary"); an optional table plane pushes back on the tip with a
 stiff spring-damper and Coulomb friction; pistons meet stiff end stops at the stroke ends.
+
+The model itself is the compiled core (:mod:`lab.sim.kernel`); a :class:`Plant` packs its
+coefficients once and calls it. The rigid body's coefficients come from the URDF through
+Pinocchio (:mod:`lab.model.rigid_body`).
 """
 
 from __future__ import annotations
@@ -15,12 +19,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lab.errors import SimulationDiverged
-from lab.model.actuator import torque_nm
 from lab.model.arm import ArmModel
-from lab.model.chamber import pressure_rates_pa_s, volume_rate_a_m3_s, volumes_m3
-from lab.model.valve import chamber_flows_w, plant_band_pa
+from lab.model.valve import plant_band_pa
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects.base import Effect, Signals, overrides
+from lab.sim import kernel
+from lab.sim.effects.base import CompiledEffect, Effect, Signals, overrides
 
 N_BASE_STATES = 4 * N_JOINTS
 HOOKS = ("supply", "current", "flows", "torques")
@@ -37,20 +40,14 @@ class TableContact:
     slip_smoothing_m_s: float = 5e-3  #: tanh smoothing velocity of the Coulomb law [m/s]
     max_normal_force_n: float = 300.0  #: for the choice of the step only [N]
 
-    def force_on_tip_n(self, tip_m: np.ndarray, tip_vel_m_s: np.ndarray) -> np.ndarray:
-        """Force the table applies to the tip, base frame [N]; zero out of contact."""
-        depth = self.plane_z_m - tip_m[2]
-        if depth <= 0.0:
-            return np.zeros(3)
-        fn = self.stiffness_n_m * depth - self.damping_n_s_m * tip_vel_m_s[2]
-        if fn <= 0.0:
-            return np.zeros(3)
-        vx, vy = tip_vel_m_s[0], tip_vel_m_s[1]
-        speed = math.hypot(vx, vy)
-        if speed == 0.0:
-            return np.array([0.0, 0.0, fn])
-        ft = self.friction_coeff * fn * math.tanh(speed / self.slip_smoothing_m_s) / speed
-        return np.array([-ft * vx, -ft * vy, fn])
+    def force_on_tip_n(self, tip_m, tip_vel_m_s) -> np.ndarray:
+        """Force the table applies to the tip, base frame [N]; zero out of contact (the core's law)."""
+        f = np.zeros(3)
+        kernel.contact_force(
+            self.plane_z_m, self.stiffness_n_m, self.damping_n_s_m, self.friction_coeff, self.slip_smoothing_m_s,
+            np.asarray(tip_m, dtype=float), np.asarray(tip_vel_m_s, dtype=float), f,
+        )  # fmt: skip
+        return f
 
 
 @dataclass(frozen=True)
@@ -92,16 +89,20 @@ class Plant:
             self.offsets.append((n, n + e.n_states))
             n += e.n_states
         self.n_states = n
-        self._hooks = {
-            h: [(getattr(e, h), a, b) for e, (a, b) in zip(self.effects, self.offsets) if overrides(e, h)] for h in HOOKS
-        }
+        self.coefficients = kernel.plant_coefficients(
+            self.params, self.p_supply_pa, o.current_limit_ma, o.end_stop_n_m, o.end_stop_n_s_m, tuple(self.free), o.table
+        )
+        self.rigid_body = self.arm.coefficients
+        packs = [e.pack() if isinstance(e, CompiledEffect) else np.zeros(0) for e in self.effects]
+        self.effect_kinds = np.array([e.kind if isinstance(e, CompiledEffect) else kernel.PYTHON for e in self.effects], np.int64)
+        self.effect_offsets = np.array([a for a, _ in self.offsets], np.int64)
+        self.effect_params_at = np.cumsum([0] + [len(q) for q in packs])[:-1].astype(np.int64)
+        self.effect_params = np.concatenate(packs) if packs else np.zeros(0)
+        #: every effect compiled: the whole derivative and RK4 run in the core; else the stages from Python
+        self.compiled = all(isinstance(e, CompiledEffect) for e in self.effects)
+        self._S = np.zeros(kernel.S_SIZE)
         self._sig = Signals()
-        self._volume_q = [math.nan] * N_JOINTS
-        self._volume_cache = [(0.0, 0.0)] * N_JOINTS
         self._band = plant_band_pa(self.params.air, self.p_supply_pa)
-        # joint angles at which a chamber's volume reaches zero
-        self._q_lo = [c.q_a_end_rad - c.dead_volume_a_m3 / (c.area_m2 * c.pulley_radius_m) for c in self.params.cylinders]
-        self._q_hi = [c.q_b_end_rad + c.dead_volume_b_m3 / (c.area_m2 * c.pulley_radius_m) for c in self.params.cylinders]
         self.names = (
             [f"q{j}" for j in (1, 2, 3)]
             + [f"qd{j}" for j in (1, 2, 3)]
@@ -168,152 +169,85 @@ class Plant:
 
     # --- the model --------------------------------------------------------------------------
 
-    def derivative(self, t: float, x: list[float], i_cmd_ma: list[float]) -> list[float]:
+    def derivative(self, t: float, x, i_cmd_ma) -> list[float]:
         """dx/dt at time ``t`` [s] with the held command ``i_cmd_ma`` [mA]."""
-        p = self.params
-        k = p.air.k
-        cyls, valves = p.cylinders, p.valves
-        sig = self._sig
-        hooks = self._hooks
-        dx = [0.0] * self.n_states
-        sig.t = t
-        sig.q = q = x[0:3]
-        sig.qd = qd = x[3:6]
-        sig.pa = pa = x[6:9]
-        sig.pb = pb = x[9:12]
-        sig.ps = self.p_supply_pa
-        if hooks["supply"]:
-            _run_hooks(hooks["supply"], sig, x, dx)
-        lim = self.options.current_limit_ma
-        if lim is None or -lim <= min(i_cmd_ma) and max(i_cmd_ma) <= lim:
-            sig.i_cmd = i_cmd_ma
+        x = np.asarray(x, dtype=float)
+        i_cmd = np.asarray(i_cmd_ma, dtype=float)
+        dx = np.zeros(self.n_states)
+        if self.compiled:
+            kernel.derivative(t, x, i_cmd, *self._arrays(), self._S, dx)
         else:
-            sig.i_cmd = [lim if i > lim else (-lim if i < -lim else i) for i in i_cmd_ma]
-        if hooks["current"]:
-            sig.i_valve = list(sig.i_cmd)
-            _run_hooks(hooks["current"], sig, x, dx)
-        else:
-            sig.i_valve = sig.i_cmd
-        ps = sig.ps
-        lo, hi = self._band if ps == self.p_supply_pa else plant_band_pa(p.air, ps)
-        ua, ub, va, vb, iv = sig.u_a, sig.u_b, sig.va, sig.vb, sig.i_valve
-        vq, vcache = self._volume_q, self._volume_cache
-        for j in range(N_JOINTS):
-            if q[j] != vq[j]:  # locked joints compute their volumes once
-                vq[j] = q[j]
-                vcache[j] = volumes_m3(cyls[j], q[j])
-            va[j], vb[j] = vcache[j]
-            ua[j], ub[j] = chamber_flows_w(valves[j], iv[j], pa[j], pb[j], ps, lo, hi)
-        if hooks["flows"]:
-            _run_hooks(hooks["flows"], sig, x, dx)
-        for j in range(N_JOINTS):
-            dva = volume_rate_a_m3_s(cyls[j], qd[j]) if qd[j] else 0.0
-            dx[6 + j], dx[9 + j] = pressure_rates_pa_s(k, va[j], vb[j], dva, ua[j], ub[j], pa[j], pb[j])
-        if not (self.free or hooks["torques"]):
-            return dx
-        tau_ext = sig.tau_ext
-        for j in range(N_JOINTS):
-            sig.tau_air[j] = torque_nm(cyls[j], pa[j], pb[j])
-            tau_ext[j] = self._end_stop_nm(j, q[j], qd[j]) if self.free else 0.0
-        _run_hooks(hooks["torques"], sig, x, dx)
-        if not self.free:
-            return dx
-        tau = [sig.tau_air[j] + tau_ext[j] for j in range(N_JOINTS)]
-        if self.options.table is not None:
-            f_tip = self.tip_force_n(q, qd)
-            if f_tip[2] != 0.0:
-                tau = list(np.asarray(tau) + self.arm.tip_jacobian(q).T @ f_tip)
-        qdd = self.joint_acceleration(q, qd, tau)
-        for j in self.free:
-            dx[j] = qd[j]
-            dx[3 + j] = qdd[j]
-        return dx
+            self._staged_derivative(t, x, i_cmd, dx)
+        return dx.tolist()
 
-    def supply_pressure_pa(self, t: float, x: list[float]) -> float:
+    def _arrays(self) -> tuple:
+        return (self.coefficients, self.rigid_body, self.effect_kinds, self.effect_offsets, self.effect_params_at,
+                self.effect_params)  # fmt: skip
+
+    def _staged_derivative(self, t: float, x: np.ndarray, i_cmd: np.ndarray, dx: np.ndarray) -> None:
+        """:func:`lab.sim.kernel.derivative`'s stages from Python, with the Python effects' hooks."""
+        P, RB, S = self.coefficients, self.rigid_body, self._S
+        kernel.begin(t, x, P, S, dx)
+        self._hooks(kernel.SUPPLY, x, dx)
+        kernel.driver_limit(P, i_cmd, S)
+        self._hooks(kernel.CURRENT, x, dx)
+        kernel.valve_flows(P, S)
+        self._hooks(kernel.FLOWS, x, dx)
+        kernel.pressure_rates(P, S, dx)
+        kernel.joint_torques(P, S)
+        self._hooks(kernel.TORQUES, x, dx)
+        kernel.motion(P, RB, S, dx)
+
+    def _hooks(self, hook: int, x: np.ndarray, dx: np.ndarray) -> None:
+        name, S, sig = kernel.HOOK_NAMES[hook], self._S, self._sig
+        for n, e in enumerate(self.effects):
+            if not overrides(e, name):
+                continue
+            a, b = self.offsets[n]
+            if isinstance(e, CompiledEffect):
+                kernel.effect_hook(hook, e.kind, x, a, self.effect_params, self.effect_params_at[n], self.coefficients, S, dx)
+                continue
+            sig.load(S)
+            de = [0.0] * (b - a)
+            getattr(e, name)(sig, x[a:b].tolist(), de)
+            S[:] = sig.to_array()
+            dx[a:b] = de
+
+    def supply_pressure_pa(self, t: float, x) -> float:
         """The supply pressure at the valve inlets in state ``x`` [Pa] (effects may make it sag)."""
-        if not self._hooks["supply"]:
+        if not any(overrides(e, "supply") for e in self.effects):
             return self.p_supply_pa
-        sig = self._sig
-        sig.t, sig.ps = t, self.p_supply_pa
-        _run_hooks(self._hooks["supply"], sig, x, [0.0] * self.n_states)
-        return sig.ps
-
-    def _end_stop_nm(self, j: int, q: float, qd: float) -> float:
-        cyl = self.params.cylinders[j]
-        if q < cyl.q_a_end_rad:
-            pen = q - cyl.q_a_end_rad
-        elif q > cyl.q_b_end_rad:
-            pen = q - cyl.q_b_end_rad
-        else:
-            return 0.0
-        r2 = cyl.pulley_radius_m**2
-        return -r2 * (self.options.end_stop_n_m * pen + self.options.end_stop_n_s_m * qd)
+        x = np.asarray(x, dtype=float)
+        kernel.begin(t, x, self.coefficients, self._S, np.zeros(self.n_states))
+        self._hooks(kernel.SUPPLY, x, np.zeros(self.n_states))
+        return float(self._S[kernel.S_PS])
 
     def tip_force_n(self, q, qd) -> np.ndarray:
         """Force the table applies to the tip [N], base frame (zeros with no table or no contact)."""
-        t = self.options.table
-        if t is None:
-            return np.zeros(3)
-        jac = self.arm.tip_jacobian(q)
-        return t.force_on_tip_n(self.arm.tip_position(q), jac @ np.asarray(qd))
-
-    def joint_acceleration(self, q, qd, tau) -> list[float]:
-        """q'' of the free joints from (27); locked joints have q'' = 0."""
-        if len(self.free) == N_JOINTS:
-            return self.arm.forward_dynamics(q, qd, tau).tolist()
-        f = self.free
-        m = self.arm.mass_matrix(q)[np.ix_(f, f)]
-        rhs = (np.asarray(tau) - self.arm.nonlinear_effects(q, qd))[f]
-        qdd = [0.0] * N_JOINTS
-        for j, a in zip(f, np.linalg.solve(m, rhs)):
-            qdd[j] = float(a)
-        return qdd
+        f = np.zeros(3)
+        kernel.table_force(self.coefficients, self.rigid_body, np.asarray(q, dtype=float), np.asarray(qd, dtype=float), f)
+        return f
 
     # --- checks -------------------------------------------------------------------------------
 
-    def check_state(self, t: float, x: list[float]) -> int:
+    def check_state(self, t: float, x) -> int:
         """Raise :class:`SimulationDiverged` naming the time and state if ``x`` left the physical
         range; return the number of pressures more than 2 % outside [P_atm, P_s] (a warning)."""
-        air = self.params.air
-        ps = self.p_supply_pa
-        p = x[6:12]
-        if (
-            min(p) >= 0.98 * air.p_atm_pa
-            and max(p) <= 1.02 * ps
-            and max(map(abs, x[3:6])) <= 100.0
-            and all(map(math.isfinite, x))
-            and self._q_lo[0] < x[0] < self._q_hi[0]
-            and self._q_lo[1] < x[1] < self._q_hi[1]
-            and self._q_lo[2] < x[2] < self._q_hi[2]
-        ):
-            return 0
-        warn = 0
-        bad = None
-        for n, v in enumerate(x):
-            if not math.isfinite(v):
-                bad = f"{self.names[n]} = {v}"
-                break
-        if bad is None:
-            for n in range(6, 12):
-                v = x[n]
-                if v < 0.25 * air.p_atm_pa or v > 1.5 * ps:
-                    bad = f"{self.names[n]} = {v:.0f} Pa, far outside [{air.p_atm_pa:.0f}, {ps:.0f}] Pa"
-                    break
-                if v < 0.98 * air.p_atm_pa or v > 1.02 * ps:
-                    warn += 1
-        if bad is None:
-            for j in range(N_JOINTS):
-                cyl = self.params.cylinders[j]
-                if abs(x[3 + j]) > 100.0:
-                    bad = f"qd{j + 1} = {x[3 + j]:.1f} rad/s is absurd"
-                    break
-                va, vb = volumes_m3(cyl, x[j])
-                if va <= 0.0 or vb <= 0.0:
-                    bad = f"q{j + 1} = {x[j]:.3f} rad crushes a chamber (stroke {cyl.q_a_end_rad:.3f}..{cyl.q_b_end_rad:.3f} rad)"
-                    break
-        if bad is not None:
-            raise SimulationDiverged(f"simulation diverged at t = {t:.4f} s: {bad}; state: {self.describe(x)}")
-        return warn
+        x = np.asarray(x, dtype=float)
+        warn, problem, n = kernel.state_check(x, self.coefficients)
+        if problem == 0:
+            return warn
+        air, ps = self.params.air, self.p_supply_pa
+        if problem == 1:
+            bad = f"{self.names[n]} = {x[n]}"
+        elif problem == 2:
+            bad = f"{self.names[n]} = {x[n]:.0f} Pa, far outside [{air.p_atm_pa:.0f}, {ps:.0f}] Pa"
+        elif problem == 3:
+            bad = f"qd{n + 1} = {x[3 + n]:.1f} rad/s is absurd"
+        else:
+            cyl = self.params.cylinders[n]
+            bad = f"q{n + 1} = {x[n]:.3f} rad crushes a chamber (stroke {cyl.q_a_end_rad:.3f}..{cyl.q_b_end_rad:.3f} rad)"
+        raise SimulationDiverged(f"simulation diverged at t = {t:.4f} s: {bad}; state: {self.describe(x)}")
 
     def describe(self, x: list[float]) -> str:
         """A one-line summary of the base state."""
@@ -324,22 +258,23 @@ class Plant:
         )
 
 
-def _run_hooks(hooks: list, sig: Signals, x: list[float], dx: list[float]) -> None:
-    for h, a, b in hooks:
-        de = [0.0] * (b - a)
-        h(sig, x[a:b], de)
-        dx[a:b] = de
-
-
-def rk4_step(plant: Plant, t: float, x: list[float], i_cmd_ma: list[float], h: float, n_sub: int) -> list[float]:
+def rk4_step(plant: Plant, t: float, x, i_cmd_ma, h: float, n_sub: int) -> list[float]:
     """Advance ``n_sub`` classical RK4 steps of ``h`` [s] with the current held (ZOH, §8.2)."""
-    f = plant.derivative
+    x = np.asarray(x, dtype=float)
+    i_cmd = np.asarray(i_cmd_ma, dtype=float)
+    if plant.compiled:
+        return kernel.rk4(t, x, i_cmd, h, n_sub, *plant._arrays(), plant._S).tolist()
+    def f(t, y):
+        dx = np.zeros(plant.n_states)
+        plant._staged_derivative(t, y, i_cmd, dx)
+        return dx
+
     hh, h6 = 0.5 * h, h / 6.0
     for _ in range(n_sub):
-        k1 = f(t, x, i_cmd_ma)
-        k2 = f(t + hh, [a + hh * b for a, b in zip(x, k1)], i_cmd_ma)
-        k3 = f(t + hh, [a + hh * b for a, b in zip(x, k2)], i_cmd_ma)
-        k4 = f(t + h, [a + h * b for a, b in zip(x, k3)], i_cmd_ma)
-        x = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+        k1 = f(t, x)
+        k2 = f(t + hh, x + hh * k1)
+        k3 = f(t + hh, x + hh * k2)
+        k4 = f(t + h, x + h * k3)
+        x = x + h6 * (k1 + 2.0 * (k2 + k3) + k4)
         t += h
-    return x
+    return x.tolist()

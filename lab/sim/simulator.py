@@ -11,7 +11,10 @@ from __future__ import annotations
 import gc
 import math
 import sys
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +30,25 @@ MEASURED_COLUMNS = ("t", "q1", "q2", "q3", "pa1", "pa2", "pa3", "pb1", "pb2", "p
 MIN_RATE_HZ, MAX_RATE_HZ = 200.0, 2000.0
 #: The step keeps h * (fastest rate of the dynamics) at or below this (RK4; checked by the benchmark).
 STEP_RATE_PRODUCT = 0.6
+#: Longest run :meth:`Simulator.run` accepts, in ticks (1000 s at 500 Hz): the log and the states
+#: take ~0.4 kB a tick in memory and the CSV ~0.4 kB a tick more while it is written (~0.5 GB here).
+MAX_RUN_TICKS = 500_000
+#: Most RK4 steps per tick (h = 0.2 us at 500 Hz; the benchmark's fine reference takes 40).
+MAX_SUBSTEPS = 10_000
+#: A run longer than this in wall time reports its progress on stderr [s].
+PROGRESS_AFTER_S = 3.0
+_REPORT_PROGRESS: ContextVar[bool] = ContextVar("report_progress", default=False)
+
+
+@contextmanager
+def reporting_progress() -> Iterator[None]:
+    """Within this block, every :meth:`Simulator.run` longer than :data:`PROGRESS_AFTER_S` of wall
+    time reports its progress on stderr (the command line's ``simulate``)."""
+    token = _REPORT_PROGRESS.set(True)
+    try:
+        yield
+    finally:
+        _REPORT_PROGRESS.reset(token)
 
 #: A policy maps one tick's measurement to (currents [mA], reference values for the log, in the
 #: order of the ``ref_names`` given to :meth:`Simulator.run`).
@@ -37,6 +59,18 @@ def check_rate_hz(rate_hz: float) -> None:
     """Raise ValueError unless the controller tick is within 200..2000 Hz."""
     if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
         raise ValueError(f"rate_hz = {rate_hz} outside the allowed {MIN_RATE_HZ:.0f}..{MAX_RATE_HZ:.0f} Hz")
+
+
+def check_run_size(n_ticks: int, rate_hz: float, n_substeps: int | None = None) -> None:
+    """Raise ValueError (before any memory is taken) for a run beyond :data:`MAX_RUN_TICKS` ticks
+    or :data:`MAX_SUBSTEPS` RK4 steps a tick."""
+    if n_ticks > MAX_RUN_TICKS:
+        raise ValueError(
+            f"duration {n_ticks / rate_hz:g} s at {rate_hz:g} Hz is {n_ticks} ticks; a run holds at most "
+            f"{MAX_RUN_TICKS} ticks ({MAX_RUN_TICKS / rate_hz:g} s at {rate_hz:g} Hz) in memory"
+        )
+    if n_substeps is not None and n_substeps > MAX_SUBSTEPS:
+        raise ValueError(f"substeps = {n_substeps}: at most {MAX_SUBSTEPS} RK4 steps per tick")
 
 
 def choose_substeps(plant: Plant, q_rad, rate_hz: float, step_rate_product: float = STEP_RATE_PRODUCT) -> int:
@@ -70,6 +104,7 @@ class Simulation:
         self.plant, self.sensors, self.rate_hz, self.policy = plant, sensors, rate_hz, policy
         self.period = 1.0 / rate_hz
         self.n_substeps = n_substeps or choose_substeps(plant, x0[0:3], rate_hz)
+        check_run_size(0, rate_hz, self.n_substeps)
         self._h = self.period / self.n_substeps
         self._valves = plant.params.valves
         self.has_table = plant.options.table is not None
@@ -110,20 +145,34 @@ class Simulator:
         self.n_substeps = n_substeps
 
     def run(self, x0: list[float], duration_s: float, policy: Policy, ref_names: tuple[str, ...] = ()) -> SimResult:
+        """Run ``duration_s`` [s] from ``x0``; inside :func:`reporting_progress`, a run taking over
+        :data:`PROGRESS_AFTER_S` of wall time reports its progress on stderr."""
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration_s = {duration_s!r}: must be a finite positive number")
         n_ticks = int(round(duration_s * self.rate_hz))
         if n_ticks < 2:
             raise ValueError(f"duration {duration_s} s is shorter than two ticks at {self.rate_hz} Hz")
+        check_run_size(n_ticks, self.rate_hz, self.n_substeps)
         sim = Simulation(self.plant, self.sensors, self.rate_hz, x0, policy, self.n_substeps)
         rows_meas: list[list[float]] = []
         rows_state: list[list[float]] = []
+        progress = _REPORT_PROGRESS.get()
+        start = time.monotonic()
+        next_report = start + PROGRESS_AFTER_S
         gc_was_enabled = gc.isenabled()
         gc.disable()  # the loop makes no reference cycles; collections over the growing log cost ~20 %
         try:
-            for _ in range(n_ticks):
+            for k in range(n_ticks):
                 rows_state.append(sim.x)
                 rows_meas.append(sim.step())
+                if progress and k % 256 == 0 and time.monotonic() >= next_report:
+                    next_report += 2.0
+                    print(
+                        f"simulating: t = {sim.t:.1f} of {n_ticks / self.rate_hz:g} s ({100.0 * k / n_ticks:.0f} %), "
+                        f"{time.monotonic() - start:.0f} s of wall time",
+                        file=sys.stderr,
+                        flush=True,
+                    )
         finally:
             if gc_was_enabled:
                 gc.enable()

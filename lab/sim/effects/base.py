@@ -13,13 +13,23 @@ inside every evaluation of the plant's derivative:
 Each hook gets the shared :class:`Signals` of this evaluation, the effect's own states ``e``
 and the list ``de`` to write their time derivatives into. Adding an effect never means
 editing the integrator: the plant stacks the states and calls the hooks.
+
+The lab's own effects are :class:`CompiledEffect`: their hooks are written once, in the
+compiled core (``lab.sim.kernel.effect_hook``), and each effect only packs its parameters
+(``pack``). Their Python hook methods call that same compiled code. An effect written in
+Python (a test's variant law, a user's experiment) still plugs in: the plant then chains the
+compiled stages from Python with its hooks in between, slowly.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from lab.params import N_JOINTS, RobotParams
+
+_ARRAYS = ("q", "qd", "pa", "pb", "i_cmd", "i_valve", "va", "vb", "u_a", "u_b", "tau_air", "tau_ext")
 
 
 class Signals:
@@ -38,6 +48,20 @@ class Signals:
         self.u_a, self.u_b = list(z), list(z)  #: enthalpy flows into A and B [W]
         self.tau_air = list(z)  #: pneumatic torque r A (P_a - P_b) [N m]
         self.tau_ext = list(z)  #: every other torque on the joints [N m]
+
+    def to_array(self) -> np.ndarray:
+        """The compiled core's signal array (``lab.sim.kernel`` S layout)."""
+        out = np.empty(2 + 3 * len(_ARRAYS))
+        out[0], out[1] = self.t, self.ps
+        for n, name in enumerate(_ARRAYS):
+            out[2 + 3 * n : 5 + 3 * n] = getattr(self, name)
+        return out
+
+    def load(self, s: np.ndarray) -> None:
+        """Take the values of a signal array (as lists: Python hooks index and assign them)."""
+        self.t, self.ps = float(s[0]), float(s[1])
+        for n, name in enumerate(_ARRAYS):
+            setattr(self, name, s[2 + 3 * n : 5 + 3 * n].tolist())
 
 
 class Effect:
@@ -75,9 +99,63 @@ class Effect:
     def torques(self, sig: Signals, e: list[float], de: list[float]) -> None: ...
 
 
+class CompiledEffect(Effect):
+    """An effect whose hooks live in the compiled core: ``kind`` selects them in
+    ``lab.sim.kernel.effect_hook``, ``hooks`` names those it implements and :meth:`pack` gives its
+    parameters in the layout that function reads. The hook methods run the compiled code."""
+
+    kind = -1
+    hooks: tuple[str, ...] = ()
+
+    def pack(self) -> np.ndarray:
+        """The effect's parameters as the compiled hooks read them."""
+        raise NotImplementedError
+
+    def _run(self, hook: str, sig: Signals, e: list[float], de: list[float]) -> None:
+        from lab.sim import kernel
+
+        if hook not in self.hooks:
+            return
+        s = sig.to_array()
+        x = np.array(e, dtype=float)
+        dx = np.zeros(len(e))
+        coefficients = getattr(self, "_coefficients", None)
+        if coefficients is None:
+            coefficients = kernel.base_coefficients(getattr(self, "_params", None))
+        kernel.effect_hook(kernel.HOOK_NAMES.index(hook), self.kind, x, 0, self.pack(), 0, coefficients, s, dx)
+        sig.load(s)
+        de[:] = dx.tolist()
+
+    def bind(self, params: RobotParams) -> Effect:
+        from lab.sim import kernel
+
+        object.__setattr__(self, "_params", params)
+        object.__setattr__(self, "_coefficients", kernel.base_coefficients(params))
+        return self
+
+    def supply(self, sig: Signals, e: list[float], de: list[float]) -> None:
+        self._run("supply", sig, e, de)
+
+    def current(self, sig: Signals, e: list[float], de: list[float]) -> None:
+        self._run("current", sig, e, de)
+
+    def flows(self, sig: Signals, e: list[float], de: list[float]) -> None:
+        self._run("flows", sig, e, de)
+
+    def torques(self, sig: Signals, e: list[float], de: list[float]) -> None:
+        self._run("torques", sig, e, de)
+
+
 def overrides(effect: Effect, hook: str) -> bool:
     """Whether ``effect`` implements ``hook`` (the plant calls only those)."""
+    if isinstance(effect, CompiledEffect):
+        return hook in effect.hooks
     return getattr(type(effect), hook) is not getattr(Effect, hook)
+
+
+def joint_mask(joints: tuple[int, ...]) -> list[float]:
+    """1.0 for the joints (1..3) an effect acts on, else 0.0 (the compiled hooks' form)."""
+    return [1.0 if j + 1 in joints else 0.0 for j in range(N_JOINTS)]
 
 
 def per_joint(value: float | tuple[float, ...], name: str, minimum: float | None = 0.0) -> tuple[float, ...]:

@@ -2,34 +2,20 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from lab.model.friction import stribeck_friction
 from lab.params import RobotParams
-from lab.sim.effects.base import Effect, Signals, check_joints, per_joint
+from lab.sim import kernel
+from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint
 
-
-def stribeck_friction(v, coulomb, static, stribeck_v, viscous, smoothing_v, load_coeff=0.0, load=0.0):
-    """The seal law of MODEL.md §7.1, in any consistent units (force/velocity or torque/rate):
-
-    F = [F_C + mu_L |load| + (F_S - F_C) exp(-(v/v_s)^2)] tanh(v/v_eps) + b v,
-
-    opposing ``v``; ``load`` is the pressure force A (P_a - P_b) (or the pneumatic torque) and
-    ``mu_L`` the load-dependent part (cable hysteresis, seal squeeze rising with pressure).
-    Works on floats and numpy arrays alike (the fits to measured seals use the same function).
-    """
-    x = v / stribeck_v
-    if isinstance(v, float):
-        return (coulomb + load_coeff * abs(load) + (static - coulomb) * math.exp(-x * x)) * math.tanh(
-            v / smoothing_v
-        ) + viscous * v
-    import numpy as np
-
-    return (coulomb + load_coeff * np.abs(load) + (static - coulomb) * np.exp(-x * x)) * np.tanh(v / smoothing_v) + viscous * v
+__all__ = ["Friction", "stribeck_friction"]
 
 
 @dataclass(frozen=True)
-class Friction(Effect):
+class Friction(CompiledEffect):
     """Stribeck + Coulomb + viscous joint friction, MODEL.md §7.1, written at the joint:
 
     tau_f = [tau_C + mu_L |tau_air| + (tau_S - tau_C) exp(-(qd/qd_s)^2)] tanh(qd/qd_eps) + b qd,
@@ -47,6 +33,8 @@ class Friction(Effect):
     load_coeff: float | tuple[float, ...] = 0.0  #: mu_L of the load-dependent part, on |r A (P_a - P_b)|
 
     name = "friction"
+    kind = kernel.FRICTION
+    hooks = ("torques",)
 
     def __post_init__(self) -> None:
         for f in ("coulomb_nm", "static_nm", "stribeck_rad_s", "viscous_nm_s", "load_coeff"):
@@ -97,10 +85,11 @@ class Friction(Effect):
             self.viscous_nm_s[j],  # type: ignore[index]
             self.smoothing_rad_s,
             self.load_coeff[j],  # type: ignore[index]
-            tau_air_nm,
+            float(tau_air_nm),
         )
 
-    def torques(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        for jn in self.joints:
-            j = jn - 1
-            sig.tau_ext[j] -= self.joint_torque_nm(j, sig.qd[j], sig.tau_air[j])
+    def pack(self) -> np.ndarray:
+        return np.array(
+            [*joint_mask(self.joints), *self.coulomb_nm, *self.static_nm, *self.stribeck_rad_s, *self.viscous_nm_s]  # type: ignore[misc]
+            + [self.smoothing_rad_s, *self.load_coeff]  # type: ignore[misc]
+        )

@@ -1,37 +1,35 @@
 """Leakage (MODEL.md §7.6): across the piston seal (A <-> B) and through the cable seals to
-the atmosphere, with one of three laws for the mass flow between two pressures:
-
-- ``linear``:  mdot = C (p_hi - p_lo)             C in kg/(s Pa)   (MODEL.md's, viscous seal)
-- ``laminar``: mdot = C (p_hi^2 - p_lo^2)         C in kg/(s Pa^2) (isothermal laminar slot)
-- ``orifice``: mdot = (14) with area C             C in m^2
-
-The same function serves the plant, the diagnosis and the fits to measured chambers.
+the atmosphere, with one of the three laws of :mod:`lab.model.leakage` for the mass flow between two pressures.
+The same compiled law serves the plant, the diagnosis and the fits to measured chambers.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lab.model.valve import orifice_mass_flow_kg_s
-from lab.params import AirParams, RobotParams
-from lab.sim.effects.base import Effect, Signals, check_joints, per_joint
+import numpy as np
 
-LEAK_LAWS = ("linear", "laminar", "orifice")
+from lab.model.leakage import LEAK_LAWS, leak_flow
+from lab.params import AirParams
+from lab.sim import kernel
+from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint
 
 
 def leak_mass_flow_kg_s(law: str, coeff: float, p_from_pa, p_to_pa, air: AirParams):
-    """Mass flow from ``p_from`` to ``p_to`` [kg/s] (negative when it runs the other way)."""
-    if law == "linear":
-        return coeff * (p_from_pa - p_to_pa)
-    if law == "laminar":
-        return coeff * (p_from_pa * p_from_pa - p_to_pa * p_to_pa)
-    if law == "orifice":
-        return orifice_mass_flow_kg_s(coeff, p_from_pa, p_to_pa, air.t_supply_k, air)
-    raise ValueError(f"leak law must be one of {', '.join(LEAK_LAWS)}, got {law!r}")
+    """Mass flow from ``p_from`` to ``p_to`` [kg/s] (negative when it runs the other way); pressures
+    may be arrays (broadcast)."""
+    if law not in LEAK_LAWS:
+        raise ValueError(f"leak law must be one of {', '.join(LEAK_LAWS)}, got {law!r}")
+    code, c = LEAK_LAWS.index(law), float(coeff)
+    if np.ndim(p_from_pa) == 0 and np.ndim(p_to_pa) == 0:
+        return leak_flow(code, c, float(p_from_pa), float(p_to_pa), air.t_supply_k, air.k, air.r_gas_j_per_kg_k)
+    a, b = np.broadcast_arrays(np.asarray(p_from_pa, dtype=float), np.asarray(p_to_pa, dtype=float))
+    flat = [leak_flow(code, c, u, d, air.t_supply_k, air.k, air.r_gas_j_per_kg_k) for u, d in zip(a.ravel(), b.ravel())]
+    return np.array(flat).reshape(a.shape)
 
 
 @dataclass(frozen=True)
-class Leakage(Effect):
+class Leakage(CompiledEffect):
     joints: tuple[int, ...] = (1, 2, 3)
     cross_coeff: float | tuple[float, ...] = 5e-12  #: A -> B across the piston (C_LP)
     atm_coeff: float | tuple[float, ...] = 0.0  #: each chamber -> atmosphere (C_LC)
@@ -39,6 +37,8 @@ class Leakage(Effect):
 
     name = "leakage"
     order = 60
+    kind = kernel.LEAKAGE
+    hooks = ("flows",)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", check_joints(self.joints, "leakage"))
@@ -47,20 +47,5 @@ class Leakage(Effect):
         if self.law not in LEAK_LAWS:
             raise ValueError(f"leakage: law must be one of {', '.join(LEAK_LAWS)}, got {self.law!r}")
 
-    def bind(self, params: RobotParams) -> Leakage:
-        object.__setattr__(self, "_air", params.air)
-        return self
-
-    def flows(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        air = self._air
-        cpt = air.cp_j_per_kg_k * air.t_supply_k
-        for jn in self.joints:
-            j = jn - 1
-            pa, pb = sig.pa[j], sig.pb[j]
-            cross = leak_mass_flow_kg_s(self.law, self.cross_coeff[j], pa, pb, air)  # type: ignore[index]
-            sig.u_a[j] -= cpt * cross
-            sig.u_b[j] += cpt * cross
-            c_atm = self.atm_coeff[j]  # type: ignore[index]
-            if c_atm:
-                sig.u_a[j] -= cpt * leak_mass_flow_kg_s(self.law, c_atm, pa, air.p_atm_pa, air)
-                sig.u_b[j] -= cpt * leak_mass_flow_kg_s(self.law, c_atm, pb, air.p_atm_pa, air)
+    def pack(self) -> np.ndarray:
+        return np.array([*joint_mask(self.joints), *self.cross_coeff, *self.atm_coeff, LEAK_LAWS.index(self.law)])  # type: ignore[misc]

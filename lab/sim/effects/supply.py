@@ -8,12 +8,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects.base import Effect, Signals
+import numpy as np
+
+from lab.params import RobotParams
+from lab.sim import kernel
+from lab.sim.effects.base import CompiledEffect
 
 
 @dataclass(frozen=True)
-class SupplyPressureDrop(Effect):
+class SupplyPressureDrop(CompiledEffect):
     volume_m3: float = 1.0e-3  #: supply volume between regulator and valves V_s
     conductance_kg_s_pa: float = 3.0e-7  #: regulator gain G_reg
     max_flow_kg_s: float = 0.02  #: regulator's largest flow
@@ -22,6 +25,8 @@ class SupplyPressureDrop(Effect):
     name = "supply_pressure_drop"
     n_states = 1
     order = 0
+    kind = kernel.SUPPLY_DROP
+    hooks = ("supply", "flows")
 
     def __post_init__(self) -> None:
         if not (self.volume_m3 > 0 and self.conductance_kg_s_pa > 0 and self.max_flow_kg_s > 0):
@@ -34,23 +39,6 @@ class SupplyPressureDrop(Effect):
         air = params.air
         return air.r_gas_j_per_kg_k * air.t_supply_k / self.volume_m3 * self.conductance_kg_s_pa
 
-    def supply(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        sig.ps = e[0]
-
-    def flows(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        # called after the valve law: the positive flows into the chambers come from the supply
-        p = self._params
-        cpt = p.air.cp_j_per_kg_k * p.air.t_supply_k
-        drawn = 0.0
-        for j in range(N_JOINTS):
-            if sig.i_valve[j] > 0.0 and sig.u_a[j] > 0.0:
-                drawn += sig.u_a[j]
-            elif sig.i_valve[j] < 0.0 and sig.u_b[j] > 0.0:
-                drawn += sig.u_b[j]
-        p_set = self.p_set_pa or p.air.p_supply_pa
-        reg = min(max(self.conductance_kg_s_pa * (p_set - e[0]), 0.0), self.max_flow_kg_s)
-        de[0] = p.air.r_gas_j_per_kg_k * p.air.t_supply_k / self.volume_m3 * (reg - drawn / cpt)
-
-    def bind(self, params: RobotParams) -> SupplyPressureDrop:
-        object.__setattr__(self, "_params", params)
-        return self
+    def pack(self) -> np.ndarray:
+        p_set = self.p_set_pa or self._params.air.p_supply_pa
+        return np.array([self.volume_m3, self.conductance_kg_s_pa, self.max_flow_kg_s, p_set])

@@ -9,15 +9,17 @@ States per joint: (m_a, m_b) [kg].
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects.base import Effect, Signals, check_joints, per_joint
+from lab.sim import kernel
+from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint
 
 
 @dataclass(frozen=True)
-class HeatTransfer(Effect):
+class HeatTransfer(CompiledEffect):
     joints: tuple[int, ...] = (1, 2, 3)
     film_w_m2_k: float | tuple[float, ...] = 30.0  #: h_c, MODEL.md §2.2(b): 10-50 W/(m^2 K)
     wall_temperature_k: float | None = None  #: T_w; None: the supply temperature
@@ -25,14 +27,12 @@ class HeatTransfer(Effect):
     name = "heat_transfer"
     n_states = 2 * N_JOINTS
     order = 90  # last among the flows: it turns the total flow into mass flows
+    kind = kernel.HEAT_TRANSFER
+    hooks = ("flows",)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", check_joints(self.joints, "heat_transfer"))
         object.__setattr__(self, "film_w_m2_k", per_joint(self.film_w_m2_k, "heat_transfer film_w_m2_k"))
-
-    def bind(self, params: RobotParams) -> HeatTransfer:
-        object.__setattr__(self, "_params", params)
-        return self
 
     def initial_states(self, params: RobotParams, x_base: list[float]) -> list[float]:
         """Air masses at the supply temperature: m = P V / (R T_s)."""
@@ -48,20 +48,5 @@ class HeatTransfer(Effect):
     def temperature_k(self, p_pa: float, v_m3: float, m_kg: float) -> float:
         return p_pa * v_m3 / (m_kg * self._params.air.r_gas_j_per_kg_k)
 
-    def flows(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        air = self._params.air
-        cpt = air.cp_j_per_kg_k * air.t_supply_k
-        r, ts = air.r_gas_j_per_kg_k, air.t_supply_k
-        tw = self.wall_temperature_k or ts
-        for j in range(N_JOINTS):
-            cyl = self._params.cylinders[j]
-            for k, (u_list, p_list, v_list) in enumerate(((sig.u_a, sig.pa, sig.va), (sig.u_b, sig.pb, sig.vb))):
-                u = u_list[j]
-                de[2 * j + k] = u / cpt  # the valve law's u is cp T_s mdot
-                if (j + 1) not in self.joints:
-                    continue
-                v = v_list[j]
-                temp = p_list[j] * v / (e[2 * j + k] * r)
-                wetted = 2.0 * cyl.area_m2 + math.pi * cyl.bore_m * v / cyl.area_m2
-                out_scale = temp / ts if u < 0.0 else 1.0
-                u_list[j] = u * out_scale + self.film_w_m2_k[j] * wetted * (tw - temp)  # type: ignore[index]
+    def pack(self) -> np.ndarray:
+        return np.array([*joint_mask(self.joints), *self.film_w_m2_k, self.wall_temperature_k or self._params.air.t_supply_k])  # type: ignore[misc]

@@ -7,12 +7,15 @@ import bisect
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects.base import Effect, Signals, check_joints, per_joint
+from lab.sim import kernel
+from lab.sim.effects.base import CompiledEffect, Effect, Signals, check_joints, joint_mask, per_joint
 
 
 @dataclass(frozen=True)
-class ValveDynamics(Effect):
+class ValveDynamics(CompiledEffect):
     """Second-order spool lag, MODEL.md §4.5: i_v'' + 2 zeta w i_v' + w^2 i_v = w^2 i_cmd.
 
     The spool position is clipped to +-``i_max`` before it reaches the flow surfaces.
@@ -28,6 +31,8 @@ class ValveDynamics(Effect):
     name = "valve_dynamics"
     n_states = 2 * N_JOINTS
     order = 20
+    kind = kernel.VALVE_DYNAMICS
+    hooks = ("current",)
 
     def __post_init__(self) -> None:
         if not (self.natural_hz > 0 and self.damping > 0 and self.i_max_ma > 0):
@@ -42,20 +47,12 @@ class ValveDynamics(Effect):
     def max_rate_per_s(self, params: RobotParams, min_inertia_kgm2: float) -> float:
         return 2.0 * math.pi * self.natural_hz
 
-    def current(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        w2, two_zw = self._coef
-        top = self.i_max_ma
-        i_cmd, i_valve = sig.i_cmd, sig.i_valve
-        for jn in self.joints:
-            j = jn - 1
-            iv = e[2 * j]
-            div = de[2 * j] = e[2 * j + 1]
-            de[2 * j + 1] = w2 * (i_cmd[j] - iv) - two_zw * div
-            i_valve[j] = top if iv > top else (-top if iv < -top else iv)
+    def pack(self) -> np.ndarray:
+        return np.array([*self._coef, self.i_max_ma, *joint_mask(self.joints)])
 
 
 @dataclass(frozen=True)
-class FlowSaturation(Effect):
+class FlowSaturation(CompiledEffect):
     """The flow stops growing beyond ``i_sat_ma`` [mA] (below the driver's 10 mA)."""
 
     joints: tuple[int, ...] = (1, 2, 3)
@@ -63,6 +60,8 @@ class FlowSaturation(Effect):
 
     name = "flow_saturation"
     order = 30
+    kind = kernel.FLOW_SATURATION
+    hooks = ("current",)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", check_joints(self.joints, "flow_saturation"))
@@ -70,12 +69,8 @@ class FlowSaturation(Effect):
         if min(self.i_sat_ma) <= 0:  # type: ignore[arg-type]
             raise ValueError(f"flow_saturation: i_sat_ma must be positive, got {self.i_sat_ma!r}")
 
-    def current(self, sig: Signals, e: list[float], de: list[float]) -> None:
-        iv = sig.i_valve
-        for jn in self.joints:
-            j = jn - 1
-            top = self.i_sat_ma[j]  # type: ignore[index]
-            iv[j] = top if iv[j] > top else (-top if iv[j] < -top else iv[j])
+    def pack(self) -> np.ndarray:
+        return np.array([*joint_mask(self.joints), *self.i_sat_ma])  # type: ignore[misc]
 
 
 @dataclass

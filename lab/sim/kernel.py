@@ -1,0 +1,350 @@
+"""The compiled plant: one derivative of the whole model and the RK4 steps over a tick.
+
+Everything here runs on flat float arrays (``lab.jit.kernel``: numba, no GIL, cached):
+
+- ``P``: the plant coefficients (per joint: cylinder then valve; then air, supply band,
+  driver limit, end stops, free joints, table), built once by :func:`plant_coefficients`;
+- ``RB``: the rigid body's coefficients (:mod:`lab.model.rigid_body`, from the URDF);
+- the effects as a table: kind, state offset and parameter offset per effect (``EK``,
+  ``EO``, ``EPO``) and their parameters ``EP`` (each effect's ``pack``), in hook order;
+- ``S``: the signals of one evaluation (:data:`S_SIZE` floats; the layout of
+  :class:`lab.sim.effects.base.Signals`).
+
+The derivative runs in stages (begin, supply hooks, driver limit, current hooks, valve flows,
+flow hooks, pressure rates, torques, torque hooks, motion). :func:`derivative` chains them with
+every effect compiled; a plant with an effect written in Python chains the same stages from
+Python with its hooks in between (slowly, see ``lab.sim.plant``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lab.jit import kernel
+from lab.model.friction import stribeck_friction
+from lab.model.leakage import leak_flow
+from lab.model.rigid_body import dynamics_terms, solve_free, tip_kinematics
+from lab.model.valve import PLANT_EXTENSION, V_SIZE, flows_w, valve_coefficients
+
+N = 3
+# --- the signals S --------------------------------------------------------------------------
+S_T, S_PS, S_Q, S_QD, S_PA, S_PB, S_ICMD, S_IV, S_VA, S_VB, S_UA, S_UB, S_TAIR, S_TEXT = (
+    0, 1, 2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 32, 35,
+)  # fmt: skip
+S_SIZE = 38
+# --- the plant coefficients P -------------------------------------------------------------
+C_R, C_A, C_QA, C_QB, C_VA0, C_VB0, C_L, C_BORE = range(8)
+C_VALVE = 8  #: the valve's array (lab.model.valve.V_SIZE floats) follows the cylinder's 8
+JOINT = 8 + V_SIZE
+G0 = N * JOINT
+K, P_ATM, CP, T_S, R_GAS, PS, LO, HI, I_LIM, STOP_K, STOP_C, FREE = (G0 + i for i in range(12))
+N_FREE, TABLE, T_Z, T_K, T_C, T_MU, T_SLIP = (FREE + 3 + i for i in range(7))
+Q_LO = T_SLIP + 1  #: joint angles at which a chamber's volume reaches zero (3, then 3)
+Q_HI = Q_LO + 3
+P_SIZE = Q_HI + 3
+# --- effect kinds and hooks -----------------------------------------------------------------
+PYTHON, VALVE_DYNAMICS, FLOW_SATURATION, FRICTION, LEAKAGE, HEAT_TRANSFER, SUPPLY_DROP = range(-1, 6)
+SUPPLY, CURRENT, FLOWS, TORQUES = range(4)
+HOOK_NAMES = ("supply", "current", "flows", "torques")
+
+
+@kernel
+def begin(t, x, P, S, dx):
+    """Copy the base states into S, the nominal supply, zero flows, torques and dx."""
+    S[:] = 0.0
+    S[S_T] = t
+    S[S_Q : S_Q + 12] = x[0:12]
+    S[S_PS] = P[PS]
+    dx[:] = 0.0
+
+
+@kernel
+def driver_limit(P, i_cmd, S):
+    """The held command through the driver's saturation; the valve current starts equal to it."""
+    lim = P[I_LIM]
+    for j in range(N):
+        i = i_cmd[j]
+        S[S_ICMD + j] = lim if i > lim else (-lim if i < -lim else i)
+        S[S_IV + j] = S[S_ICMD + j]
+
+
+@kernel
+def valve_flows(P, S):
+    """Chamber volumes (2)-(3) and the valve flows (15)-(16) on the (clamped) band of S's supply."""
+    ps = S[S_PS]
+    if ps == P[PS]:
+        lo, hi = P[LO], P[HI]
+    else:
+        ext = PLANT_EXTENSION * (ps - P[P_ATM])
+        lo, hi = P[P_ATM] - ext, ps + ext
+    for j in range(N):
+        b = j * JOINT
+        xr = P[b + C_R] * (S[S_Q + j] - P[b + C_QA])
+        S[S_VA + j] = P[b + C_A] * xr + P[b + C_VA0]
+        S[S_VB + j] = P[b + C_A] * (P[b + C_L] - xr) + P[b + C_VB0]
+        v = P[b + C_VALVE : b + C_VALVE + V_SIZE]
+        S[S_UA + j], S[S_UB + j] = flows_w(v, S[S_IV + j], S[S_PA + j], S[S_PB + j], ps, lo, hi)
+
+
+@kernel
+def pressure_rates(P, S, dx):
+    """dP_a/dt, dP_b/dt of Eqs. (6)-(7) with dV_b/dt = -dV_a/dt."""
+    k = P[K]
+    for j in range(N):
+        b = j * JOINT
+        dva = P[b + C_A] * P[b + C_R] * S[S_QD + j]
+        dx[6 + j] = ((k - 1.0) * S[S_UA + j] - k * S[S_PA + j] * dva) / S[S_VA + j]
+        dx[9 + j] = ((k - 1.0) * S[S_UB + j] + k * S[S_PB + j] * dva) / S[S_VB + j]
+
+
+@kernel
+def joint_torques(P, S):
+    """tau_air = r A (P_a - P_b), Eq. (8), and the pistons' end stops (free joints only)."""
+    for j in range(N):
+        b = j * JOINT
+        r = P[b + C_R]
+        S[S_TAIR + j] = r * P[b + C_A] * (S[S_PA + j] - S[S_PB + j])
+        q = S[S_Q + j]
+        pen = 0.0
+        if q < P[b + C_QA]:
+            pen = q - P[b + C_QA]
+        elif q > P[b + C_QB]:
+            pen = q - P[b + C_QB]
+        if pen != 0.0 and P[N_FREE] > 0:
+            S[S_TEXT + j] = -r * r * (P[STOP_K] * pen + P[STOP_C] * S[S_QD + j])
+
+
+@kernel
+def contact_force(plane_z, k_e, c_e, mu, slip_v, pos, v, f):
+    """Force of a table (plane z, spring k_e, damper c_e, smoothed Coulomb mu) on a tip at ``pos``
+    moving at ``v`` [N], base frame; zero out of contact."""
+    f[:] = 0.0
+    depth = plane_z - pos[2]
+    if depth <= 0.0:
+        return
+    fn = k_e * depth - c_e * v[2]
+    if fn <= 0.0:
+        return
+    speed = math.hypot(v[0], v[1])
+    f[2] = fn
+    if speed > 0.0:
+        ft = mu * fn * math.tanh(speed / slip_v) / speed
+        f[0], f[1] = -ft * v[0], -ft * v[1]
+
+
+@kernel
+def table_force(P, RB, q, qd, f):
+    """Force of the plant's table on the tip [N], base frame (zero with no table)."""
+    f[:] = 0.0
+    if P[TABLE] == 0.0:
+        return
+    pos, jac = np.zeros(3), np.zeros((3, 3))
+    tip_kinematics(RB, q, pos, jac)
+    contact_force(P[T_Z], P[T_K], P[T_C], P[T_MU], P[T_SLIP], pos, jac @ qd, f)
+
+
+@kernel
+def motion(P, RB, S, dx):
+    """q'' of the free joints from (27) with the table's force through J^T; q' = qd."""
+    if P[N_FREE] == 0:
+        return
+    q, qd = S[S_Q : S_Q + 3].copy(), S[S_QD : S_QD + 3].copy()
+    tau = S[S_TAIR : S_TAIR + 3] + S[S_TEXT : S_TEXT + 3]
+    if P[TABLE] != 0.0:
+        f = np.zeros(3)
+        table_force(P, RB, q, qd, f)
+        if f[2] != 0.0:
+            pos, jac = np.zeros(3), np.zeros((3, 3))
+            tip_kinematics(RB, q, pos, jac)
+            tau += jac.T @ f
+    mass, bias = np.zeros((3, 3)), np.zeros(3)
+    dynamics_terms(RB, q, qd, mass, bias)
+    qdd = np.zeros(3)
+    solve_free(mass, tau - bias, P[FREE : FREE + 3], qdd)
+    for j in range(N):
+        if P[FREE + j]:
+            dx[j] = qd[j]
+            dx[3 + j] = qdd[j]
+
+
+# --- the effects ----------------------------------------------------------------------------
+
+
+@kernel
+def effect_hook(hook, kind, x, off, EP, po, P, S, dx):
+    """One effect's ``hook``: its states are ``x[off:]``, rates ``dx[off:]``, parameters ``EP[po:]``.
+
+    Parameter layouts are those of each effect's ``pack`` (lab/sim/effects/).
+    """
+    if kind == VALVE_DYNAMICS and hook == CURRENT:  # w^2, 2 zeta w, i_max, joints(3)
+        w2, two_zw, top = EP[po], EP[po + 1], EP[po + 2]
+        for j in range(N):
+            if EP[po + 3 + j]:
+                iv = x[off + 2 * j]
+                div = x[off + 2 * j + 1]
+                dx[off + 2 * j] = div
+                dx[off + 2 * j + 1] = w2 * (S[S_ICMD + j] - iv) - two_zw * div
+                S[S_IV + j] = top if iv > top else (-top if iv < -top else iv)
+    elif kind == FLOW_SATURATION and hook == CURRENT:  # joints(3), i_sat(3)
+        for j in range(N):
+            if EP[po + j]:
+                top, iv = EP[po + 3 + j], S[S_IV + j]
+                S[S_IV + j] = top if iv > top else (-top if iv < -top else iv)
+    elif kind == FRICTION and hook == TORQUES:  # joints, coulomb, static, stribeck, viscous (3 each), smoothing, load(3)
+        for j in range(N):
+            if EP[po + j]:
+                S[S_TEXT + j] -= stribeck_friction(
+                    S[S_QD + j], EP[po + 3 + j], EP[po + 6 + j], EP[po + 9 + j], EP[po + 12 + j], EP[po + 15],
+                    EP[po + 16 + j], S[S_TAIR + j],
+                )  # fmt: skip
+    elif kind == LEAKAGE and hook == FLOWS:  # joints(3), cross(3), atm(3), law
+        cpt = P[CP] * P[T_S]
+        law = int(EP[po + 9])
+        for j in range(N):
+            if EP[po + j]:
+                pa, pb = S[S_PA + j], S[S_PB + j]
+                cross = leak_flow(law, EP[po + 3 + j], pa, pb, P[T_S], P[K], P[R_GAS])
+                S[S_UA + j] -= cpt * cross
+                S[S_UB + j] += cpt * cross
+                c_atm = EP[po + 6 + j]
+                if c_atm != 0.0:
+                    S[S_UA + j] -= cpt * leak_flow(law, c_atm, pa, P[P_ATM], P[T_S], P[K], P[R_GAS])
+                    S[S_UB + j] -= cpt * leak_flow(law, c_atm, pb, P[P_ATM], P[T_S], P[K], P[R_GAS])
+    elif kind == HEAT_TRANSFER and hook == FLOWS:  # joints(3), film(3), T_wall; states (m_a, m_b) per joint
+        cpt = P[CP] * P[T_S]
+        tw = EP[po + 6]
+        for j in range(N):
+            b = j * JOINT
+            for c in range(2):
+                su, sp, sv = (S_UA, S_PA, S_VA) if c == 0 else (S_UB, S_PB, S_VB)
+                u = S[su + j]
+                dx[off + 2 * j + c] = u / cpt  # the valve law's u is cp T_s mdot
+                if EP[po + j]:
+                    v = S[sv + j]
+                    temp = S[sp + j] * v / (x[off + 2 * j + c] * P[R_GAS])
+                    wetted = 2.0 * P[b + C_A] + math.pi * P[b + C_BORE] * v / P[b + C_A]
+                    scale = temp / P[T_S] if u < 0.0 else 1.0
+                    S[su + j] = u * scale + EP[po + 3 + j] * wetted * (tw - temp)
+    elif kind == SUPPLY_DROP:  # volume, conductance, max flow, p_set; state P_s
+        if hook == SUPPLY:
+            S[S_PS] = x[off]
+        elif hook == FLOWS:
+            cpt = P[CP] * P[T_S]
+            drawn = 0.0
+            for j in range(N):
+                if S[S_IV + j] > 0.0 and S[S_UA + j] > 0.0:
+                    drawn += S[S_UA + j]
+                elif S[S_IV + j] < 0.0 and S[S_UB + j] > 0.0:
+                    drawn += S[S_UB + j]
+            reg = min(max(EP[po + 1] * (EP[po + 3] - x[off]), 0.0), EP[po + 2])
+            dx[off] = P[R_GAS] * P[T_S] / EP[po] * (reg - drawn / cpt)
+
+
+@kernel
+def run_hooks(hook, x, P, EK, EO, EPO, EP, S, dx):
+    for e in range(EK.shape[0]):
+        effect_hook(hook, EK[e], x, EO[e], EP, EPO[e], P, S, dx)
+
+
+@kernel
+def derivative(t, x, i_cmd, P, RB, EK, EO, EPO, EP, S, dx):
+    """dx/dt of the whole plant at ``t`` with the held command ``i_cmd`` [mA] (every effect compiled)."""
+    begin(t, x, P, S, dx)
+    run_hooks(SUPPLY, x, P, EK, EO, EPO, EP, S, dx)
+    driver_limit(P, i_cmd, S)
+    run_hooks(CURRENT, x, P, EK, EO, EPO, EP, S, dx)
+    valve_flows(P, S)
+    run_hooks(FLOWS, x, P, EK, EO, EPO, EP, S, dx)
+    pressure_rates(P, S, dx)
+    joint_torques(P, S)
+    run_hooks(TORQUES, x, P, EK, EO, EPO, EP, S, dx)
+    motion(P, RB, S, dx)
+
+
+@kernel
+def rk4(t, x, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S):
+    """``n_sub`` classical RK4 steps of ``h`` [s] with the current held (ZOH, §8.2); a new state."""
+    n = x.shape[0]
+    k1, k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    y = x.copy()
+    hh, h6 = 0.5 * h, h / 6.0
+    for _ in range(n_sub):
+        derivative(t, y, i_cmd, P, RB, EK, EO, EPO, EP, S, k1)
+        derivative(t + hh, y + hh * k1, i_cmd, P, RB, EK, EO, EPO, EP, S, k2)
+        derivative(t + hh, y + hh * k2, i_cmd, P, RB, EK, EO, EPO, EP, S, k3)
+        derivative(t + h, y + h * k3, i_cmd, P, RB, EK, EO, EPO, EP, S, k4)
+        y = y + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+        t += h
+    return y
+
+
+@kernel
+def state_check(x, P):
+    """(warnings, problem, index) of a state: pressures more than 2 % outside [P_atm, P_s] are
+    warnings; problem 1 non-finite x[index], 2 pressure far outside, 3 absurd velocity of joint
+    ``index``, 4 chamber crushed by joint ``index``, else 0."""
+    for n in range(x.shape[0]):
+        if not math.isfinite(x[n]):
+            return 0, 1, n
+    warn = 0
+    for n in range(6, 12):
+        v = x[n]
+        if v < 0.25 * P[P_ATM] or v > 1.5 * P[PS]:
+            return warn, 2, n
+        if v < 0.98 * P[P_ATM] or v > 1.02 * P[PS]:
+            warn += 1
+    for j in range(N):
+        if abs(x[3 + j]) > 100.0:
+            return warn, 3, j
+        if not P[Q_LO + j] < x[j] < P[Q_HI + j]:
+            return warn, 4, j
+    return warn, 0, 0
+
+
+def plant_coefficients(
+    params,
+    p_supply_pa: float | None = None,
+    current_limit_ma: float | None = None,
+    end_stop_n_m: float = 0.0,
+    end_stop_n_s_m: float = 0.0,
+    free: tuple[int, ...] = (),
+    table=None,
+) -> np.ndarray:
+    """The array P of a plant: ``params`` (lab.params.RobotParams), the regulated supply (None: the
+    nominal one), the driver limit (None: none), end stops, the free joints (0-based), a table
+    (lab.sim.plant.TableContact or None)."""
+    air = params.air
+    ps = air.p_supply_pa if p_supply_pa is None else p_supply_pa
+    out = np.zeros(P_SIZE)
+    for j, (c, v) in enumerate(zip(params.cylinders, params.valves)):
+        b = j * JOINT
+        out[b : b + 8] = (c.pulley_radius_m, c.area_m2, c.q_a_end_rad, c.q_b_end_rad, c.dead_volume_a_m3,
+                          c.dead_volume_b_m3, c.stroke_m, c.bore_m)  # fmt: skip
+        out[b + C_VALVE : b + JOINT] = valve_coefficients(v)
+        out[Q_LO + j] = c.q_a_end_rad - c.dead_volume_a_m3 / (c.area_m2 * c.pulley_radius_m)
+        out[Q_HI + j] = c.q_b_end_rad + c.dead_volume_b_m3 / (c.area_m2 * c.pulley_radius_m)
+    ext = PLANT_EXTENSION * (ps - air.p_atm_pa)
+    out[K], out[P_ATM], out[CP] = air.k, air.p_atm_pa, air.cp_j_per_kg_k
+    out[T_S], out[R_GAS] = air.t_supply_k, air.r_gas_j_per_kg_k
+    out[PS], out[LO], out[HI] = ps, air.p_atm_pa - ext, ps + ext
+    out[I_LIM] = math.inf if current_limit_ma is None else current_limit_ma
+    out[STOP_K], out[STOP_C] = end_stop_n_m, end_stop_n_s_m
+    for j in free:
+        out[FREE + j] = 1.0
+    out[N_FREE] = len(free)
+    if table is not None:
+        out[TABLE] = 1.0
+        out[T_Z], out[T_K], out[T_C] = table.plane_z_m, table.stiffness_n_m, table.damping_n_s_m
+        out[T_MU], out[T_SLIP] = table.friction_coeff, table.slip_smoothing_m_s
+    return out
+
+
+def base_coefficients(params) -> np.ndarray:
+    """P of ``params`` (nominal supply, no options), for an effect's hooks run on their own."""
+    if params is None:
+        from lab.params import load_params
+
+        params = load_params()
+    return plant_coefficients(params)
