@@ -18,7 +18,14 @@ import numpy as np
 import pytest
 
 from lab.model.arm import DEFAULT_URDF, ArmModel
-from lab.model.rigid_body import dynamics_terms, rigid_body_coefficients, tip_kinematics
+from lab.model.rigid_body import (
+    coriolis_times,
+    dynamics_terms,
+    gravity_torques,
+    rigid_body_coefficients,
+    tip_bias_acceleration,
+    tip_kinematics,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -74,6 +81,13 @@ def test_kernel_equals_pinocchio_at_random_states(arm):
         np.testing.assert_allclose(bias - arm.gravity(q), arm.coriolis_matrix(q, qd) @ qd, rtol=0, atol=1e-11)
         np.testing.assert_allclose(pos, arm.tip_position(q), rtol=0, atol=1e-14)
         np.testing.assert_allclose(jac, arm.tip_jacobian(q), rtol=0, atol=1e-14)
+        v, cv, g, bias_acc = rng.uniform(-5.0, 5.0, 3), np.zeros(3), np.zeros(3), np.zeros(3)
+        coriolis_times(rb, q, qd, v, cv)
+        np.testing.assert_allclose(cv, arm.coriolis_matrix(q, qd) @ v, rtol=0, atol=1e-11)
+        gravity_torques(rb, q, g)
+        np.testing.assert_allclose(g, arm.gravity(q), rtol=0, atol=1e-12)
+        tip_bias_acceleration(rb, q, qd, bias_acc)
+        np.testing.assert_allclose(bias_acc, arm.tip_jacobian_dot_qd(q, qd), rtol=0, atol=1e-12)
 
 
 def test_plant_acceleration_is_pinocchios_forward_dynamics(arm):

@@ -7,7 +7,28 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.jit import kernel
 from lab.model.arm import ArmModel
+from lab.model.rigid_body import dynamics_terms, matvec, solve, tip_bias_acceleration, tip_kinematics
+
+
+@kernel
+def hybrid_force_torques(rb, q, qd, x_d, xd_d, xdd_d, normal_force_n, kp, kv, out):
+    """Eq. (36) with a and f of (37) into ``out`` [N m] (compiled)."""
+    pos, jac, bias_acc, xd, a = np.zeros(3), np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3)
+    tip_kinematics(rb, q, pos, jac)
+    tip_bias_acceleration(rb, q, qd, bias_acc)
+    matvec(jac, qd, xd)
+    for r in range(2):  # z gets no acceleration: the force is pushed open-loop
+        a[r] = xdd_d[r] + kv * (xd_d[r] - xd[r]) + kp * (x_d[r] - pos[r]) - bias_acc[r]
+    a[2] = -bias_acc[2]
+    qdd = np.zeros(3)
+    solve(jac, a, qdd)
+    mass, bias = np.zeros((3, 3)), np.zeros(3)
+    dynamics_terms(rb, q, qd, mass, bias)
+    matvec(mass, qdd, out)
+    for j in range(3):
+        out[j] += bias[j] - jac[2, j] * normal_force_n
 
 
 @dataclass(frozen=True)
@@ -36,15 +57,10 @@ class HybridForce:
         return {"kp_per_s2": self.gains.kp_per_s2, "kv_per_s": self.gains.kv_per_s}
 
     def torque_ref(self, q, qd, x_d, xd_d, xdd_d, normal_force_n: float) -> np.ndarray:
-        arm, g = self.arm, self.gains
-        jac = arm.tip_jacobian(q)
-        x = arm.tip_position(q)
-        xd = jac @ np.asarray(qd)
-        a = np.asarray(xdd_d) + g.kv_per_s * (np.asarray(xd_d) - xd) + g.kp_per_s2 * (np.asarray(x_d) - x)
-        a[2] = 0.0
-        f = np.array([0.0, 0.0, -normal_force_n])
-        qdd = np.linalg.solve(jac, a - arm.tip_jacobian_dot_qd(q, qd))
-        return arm.mass_matrix(q) @ qdd + arm.nonlinear_effects(q, qd) + jac.T @ f
+        g, out = self.gains, np.zeros(3)
+        v = [np.asarray(a, dtype=float) for a in (q, qd, x_d, xd_d, xdd_d)]
+        hybrid_force_torques(self.arm.coefficients, *v, float(normal_force_n), g.kp_per_s2, g.kv_per_s, out)
+        return out
 
 
 def estimate_tip_force_n(arm: ArmModel, q, qd, tau_hat_nm) -> np.ndarray:

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lab.model.actuator import kappa_m3, motion_term_f, torque_nm
-from lab.model.chamber import volumes_m3
-from lab.model.valve import back_solve_current_ma
+import numpy as np
+
+from lab.jit import kernel
+from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients, torque_nm
+from lab.model.chamber import C_A, C_R, volumes
+from lab.model.valve import back_solve
 from lab.params import N_JOINTS, RobotParams
 from lab.sim.sensors import Measurement
 
@@ -70,6 +73,19 @@ class ProportionalTorque:
         return [self.kp_ma_per_nm[j] * (tau_ref_nm[j] - tau[j]) for j in range(N_JOINTS)]
 
 
+@kernel
+def nonlinear_currents(act, k, p_atm, k_tau, q, qd, pa, pb, ps, tau_ref, dtau_ref, out):
+    """Law (17) for the three joints into ``out`` [mA]: g_d = dtau_d/dt - f - K (tau - tau_d) with
+    f of (12), then the current of §4.4 (``act``: lab.model.actuator's array; compiled)."""
+    for j in range(3):
+        b = j * JOINT
+        ra = act[b + C_R] * act[b + C_A]
+        va, vb = volumes(act[b : b + C_VALVE], q[j])
+        f = 0.0 if qd[j] == 0.0 else -k * ra * ra * (pa[j] / va + pb[j] / vb) * qd[j]
+        g_d = dtau_ref[j] - f - k_tau[j] * (ra * (pa[j] - pb[j]) - tau_ref[j])
+        out[j] = back_solve(act[b + C_VALVE : b + JOINT], g_d, (k - 1.0) * ra, va, vb, pa[j], pb[j], ps, p_atm, 1.0)
+
+
 @dataclass
 class NonlinearTorque:
     """The paper's law (17): g_d = dtau_d/dt - f - K (tau - tau_d), then i from §4.4.
@@ -85,7 +101,7 @@ class NonlinearTorque:
 
     def __post_init__(self) -> None:
         self.k_tau_per_s = _three(self.k_tau_per_s)
-        self._kappa = [kappa_m3(c, self.params.air.k) for c in self.params.cylinders]
+        self._act = actuator_coefficients(self.params)
 
     def gains(self) -> dict:
         return {"k_tau_per_s": list(self.k_tau_per_s)}
@@ -93,17 +109,14 @@ class NonlinearTorque:
     def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
         """Currents [mA]; ``qd`` [rad/s] is the caller's velocity estimate, else the encoder difference."""
         p = self.params
-        k = p.air.k
         if qd is None:
             qd = self.velocity.update(m.t, m.q)
         if supply_lost(p, m.ps):
             return [0.0] * N_JOINTS
-        out = []
-        for j in range(N_JOINTS):
-            cyl = p.cylinders[j]
-            pa, pb = m.pa[j], m.pb[j]
-            va, vb = volumes_m3(cyl, m.q[j])
-            f = motion_term_f(cyl, k, va, vb, qd[j], pa, pb)
-            g_d = dtau_ref_nm_s[j] - f - self.k_tau_per_s[j] * (torque_nm(cyl, pa, pb) - tau_ref_nm[j])
-            out.append(back_solve_current_ma(p.valves[j], g_d, self._kappa[j], va, vb, pa, pb, m.ps))
-        return out
+        out = np.zeros(N_JOINTS)
+        nonlinear_currents(
+            self._act, p.air.k, p.valves[0].p_atm_pa, np.asarray(self.k_tau_per_s, dtype=float), np.asarray(m.q, dtype=float),
+            np.asarray(qd, dtype=float), np.asarray(m.pa, dtype=float), np.asarray(m.pb, dtype=float), float(m.ps),
+            np.asarray(tau_ref_nm, dtype=float), np.asarray(dtau_ref_nm_s, dtype=float), out,
+        )  # fmt: skip
+        return out.tolist()

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.jit import kernel
 from lab.model.arm import ArmModel
+from lab.model.rigid_body import coriolis_times, dynamics_terms, gravity_torques, matvec
 
 
 def _three(v) -> np.ndarray:
@@ -15,6 +17,38 @@ def _three(v) -> np.ndarray:
     if not np.all(np.isfinite(a)) or np.any(a < 0):
         raise ValueError(f"gains must be finite and >= 0, got {v!r}")
     return a
+
+
+@kernel
+def computed_torque(rb, q, qd, q_d, qd_d, qdd_d, kp, kv, out):
+    """Eq. (28) into ``out`` [N m] on the rigid body ``rb`` (lab.model.rigid_body; compiled)."""
+    mass, bias, a = np.zeros((3, 3)), np.zeros(3), np.zeros(3)
+    dynamics_terms(rb, q, qd, mass, bias)
+    for j in range(3):
+        a[j] = qdd_d[j] - kv[j] * (qd[j] - qd_d[j]) - kp[j] * (q[j] - q_d[j])
+    matvec(mass, a, out)
+    for j in range(3):
+        out[j] += bias[j]
+
+
+@kernel
+def slotine_li(rb, q, qd, q_d, qd_d, qdd_d, lam, kd, out):
+    """Eq. (33) into ``out`` [N m]: M qdd_r + C(q, qd) qd_r + G - K_D s (compiled)."""
+    qt, qtd, qd_r, qdd_r = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    for j in range(3):
+        qt[j], qtd[j] = q[j] - q_d[j], qd[j] - qd_d[j]
+        qd_r[j], qdd_r[j] = qd_d[j] - lam[j] * qt[j], qdd_d[j] - lam[j] * qtd[j]
+    mass, bias, cv, g = np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3)
+    dynamics_terms(rb, q, qd, mass, bias)
+    coriolis_times(rb, q, qd, qd_r, cv)
+    gravity_torques(rb, q, g)
+    matvec(mass, qdd_r, out)
+    for j in range(3):
+        out[j] += cv[j] + g[j] - kd[j] * (qtd[j] + lam[j] * qt[j])
+
+
+def _vec(v) -> np.ndarray:
+    return np.asarray(v, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -38,10 +72,9 @@ class ComputedTorque:
         return {"omega_rad_s": self.omega.tolist()}
 
     def torque_ref(self, q, qd, q_d, qd_d, qdd_d) -> np.ndarray:
-        e = np.asarray(q) - q_d
-        ed = np.asarray(qd) - qd_d
-        a = np.asarray(qdd_d) - self.kv * ed - self.kp * e
-        return self.arm.mass_matrix(q) @ a + self.arm.nonlinear_effects(q, qd)
+        out = np.zeros(3)
+        computed_torque(self.arm.coefficients, _vec(q), _vec(qd), _vec(q_d), _vec(qd_d), _vec(qdd_d), self.kp, self.kv, out)
+        return out
 
 
 @dataclass(frozen=True)
@@ -65,13 +98,9 @@ class SlotineLi:
         return {"lambda_per_s": self.lam.tolist(), "kd_nm_s": self.kd.tolist()}
 
     def torque_ref(self, q, qd, q_d, qd_d, qdd_d) -> np.ndarray:
-        qt = np.asarray(q) - q_d
-        qtd = np.asarray(qd) - qd_d
-        qd_r = np.asarray(qd_d) - self.lam * qt
-        qdd_r = np.asarray(qdd_d) - self.lam * qtd
-        s = qtd + self.lam * qt
-        arm = self.arm
-        return arm.mass_matrix(q) @ qdd_r + arm.coriolis_matrix(q, qd) @ qd_r + arm.gravity(q) - self.kd * s
+        out = np.zeros(3)
+        slotine_li(self.arm.coefficients, _vec(q), _vec(qd), _vec(q_d), _vec(qd_d), _vec(qdd_d), self.lam, self.kd, out)
+        return out
 
 
 OUTER_LOOPS = {"computed_torque": ComputedTorque, "slotine_li": SlotineLi}

@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
-from lab.params import CylinderParams
+import numpy as np
+
+from lab.model.chamber import C_SIZE, cylinder_coefficients
+from lab.model.valve import V_SIZE, valve_coefficients
+from lab.params import CylinderParams, RobotParams
+
+#: Per joint: the cylinder's array (lab.model.chamber layout) then the valve's (lab.model.valve).
+C_VALVE = C_SIZE
+JOINT = C_SIZE + V_SIZE
+
+
+def actuator_coefficients(params: RobotParams) -> np.ndarray:
+    """The three joints' cylinders and valves as one array (JOINT floats a joint)."""
+    joints = zip(params.cylinders, params.valves)
+    return np.concatenate([np.concatenate([cylinder_coefficients(c), valve_coefficients(v)]) for c, v in joints])
 
 
 def torque_nm(cyl: CylinderParams, pa_pa: float, pb_pa: float) -> float:

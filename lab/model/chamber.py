@@ -2,7 +2,22 @@
 
 from __future__ import annotations
 
+import numpy as np
+
+from lab.jit import kernel
 from lab.params import CylinderParams
+
+#: Layout of a cylinder's coefficient array (the compiled core's form of :class:`CylinderParams`).
+C_R, C_A, C_QA, C_QB, C_VA0, C_VB0, C_L, C_BORE = range(8)
+C_SIZE = 8
+
+
+def cylinder_coefficients(cyl: CylinderParams) -> np.ndarray:
+    """r, A, q_A_end, q_B_end, V_a0, V_b0, L, bore of one cylinder (SI) as an array."""
+    return np.array(
+        [cyl.pulley_radius_m, cyl.area_m2, cyl.q_a_end_rad, cyl.q_b_end_rad, cyl.dead_volume_a_m3, cyl.dead_volume_b_m3,
+         cyl.stroke_m, cyl.bore_m]
+    )  # fmt: skip
 
 
 def pulley_angle_rad(cyl: CylinderParams, q_rad: float) -> float:
@@ -10,11 +25,16 @@ def pulley_angle_rad(cyl: CylinderParams, q_rad: float) -> float:
     return q_rad - cyl.q_a_end_rad
 
 
+@kernel
+def volumes(c, q_rad):
+    """(V_a, V_b) [m^3] of the cylinder array ``c`` (layout above) at ``q_rad`` (a float or an array)."""
+    x = c[C_R] * (q_rad - c[C_QA])
+    return c[C_A] * x + c[C_VA0], c[C_A] * (c[C_L] - x) + c[C_VB0]
+
+
 def volumes_m3(cyl: CylinderParams, q_rad: float) -> tuple[float, float]:
     """(V_a, V_b) [m^3]: V_a = A r theta + V_a0 (2), V_b = A (L - r theta) + V_b0 (3)."""
-    x = cyl.pulley_radius_m * (q_rad - cyl.q_a_end_rad)
-    a = cyl.area_m2
-    return a * x + cyl.dead_volume_a_m3, a * (cyl.stroke_m - x) + cyl.dead_volume_b_m3
+    return volumes(cylinder_coefficients(cyl), q_rad if np.ndim(q_rad) else float(q_rad))
 
 
 def volume_rate_a_m3_s(cyl: CylinderParams, qd_rad_s: float) -> float:

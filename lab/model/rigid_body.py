@@ -55,69 +55,106 @@ def _cross(a, b, out):
 
 
 @kernel
+def matvec(m, v, out):
+    """out = m v for a 3x3 ``m`` (written out: small products compile and run faster than BLAS)."""
+    for r in range(3):
+        out[r] = m[r, 0] * v[0] + m[r, 1] * v[1] + m[r, 2] * v[2]
+
+
+@kernel
+def _transport(w, al, r, acc, out):
+    """out = acc + al x r + w x (w x r): the acceleration of a point ``r`` further on the body."""
+    t1, t2, t3 = np.zeros(3), np.zeros(3), np.zeros(3)
+    _cross(w, r, t1)
+    _cross(w, t1, t2)
+    _cross(al, r, t3)
+    for k in range(3):
+        out[k] = acc[k] + t3[k] + t2[k]
+
+
+@kernel
 def bodies(rb, q, rot, org, axis, com, inertia):
     """Base-frame pose of each joint frame: rotation ``rot[i]``, origin ``org[i]`` (``org[3]``: the
     tip), axis ``axis[i]``, centre-of-mass offset ``com[i]`` from the origin and the inertia
     about the centre of mass ``inertia[i]`` (Rodrigues' formula for each joint rotation)."""
     r_prev = np.eye(3)
     p_prev = np.zeros(3)
+    rp = np.zeros((3, 3))
+    rq = np.zeros((3, 3))
+    tmp = np.zeros((3, 3))
     for i in range(N):
         b = i * BLOCK
-        place = rb[b : b + 9].reshape(3, 3)
-        a = rb[b + 12 : b + 15]
+        a0, a1, a2 = rb[b + 12], rb[b + 13], rb[b + 14]
         s, c = math.sin(q[i]), math.cos(q[i])
-        k = np.zeros((3, 3))
-        k[0, 1], k[0, 2], k[1, 2] = -a[2], a[1], -a[0]
-        k[1, 0], k[2, 0], k[2, 1] = a[2], -a[1], a[0]
-        rq = np.eye(3) + s * k + (1.0 - c) * (k @ k)
-        r_parent = r_prev @ place
-        org[i] = p_prev + r_prev @ rb[b + 9 : b + 12]
-        rot[i] = r_parent @ rq
-        axis[i] = r_parent @ a
-        com[i] = rot[i] @ rb[b + 16 : b + 19]
-        inertia[i] = rot[i] @ rb[b + 19 : b + 28].reshape(3, 3) @ rot[i].T
-        r_prev, p_prev = rot[i], org[i]
-    org[N] = p_prev + r_prev @ rb[TIP : TIP + 3]
+        v = 1.0 - c
+        rq[0, 0], rq[0, 1], rq[0, 2] = c + a0 * a0 * v, a0 * a1 * v - a2 * s, a0 * a2 * v + a1 * s
+        rq[1, 0], rq[1, 1], rq[1, 2] = a1 * a0 * v + a2 * s, c + a1 * a1 * v, a1 * a2 * v - a0 * s
+        rq[2, 0], rq[2, 1], rq[2, 2] = a2 * a0 * v - a1 * s, a2 * a1 * v + a0 * s, c + a2 * a2 * v
+        for r in range(3):
+            org[i, r] = p_prev[r]
+            for k in range(3):
+                org[i, r] += r_prev[r, k] * rb[b + 9 + k]
+                rp[r, k] = 0.0
+                for m in range(3):
+                    rp[r, k] += r_prev[r, m] * rb[b + 3 * m + k]
+        for r in range(3):
+            axis[i, r] = rp[r, 0] * a0 + rp[r, 1] * a1 + rp[r, 2] * a2
+            for k in range(3):
+                rot[i, r, k] = rp[r, 0] * rq[0, k] + rp[r, 1] * rq[1, k] + rp[r, 2] * rq[2, k]
+        for r in range(3):
+            com[i, r] = rot[i, r, 0] * rb[b + 16] + rot[i, r, 1] * rb[b + 17] + rot[i, r, 2] * rb[b + 18]
+            for k in range(3):
+                tmp[r, k] = rot[i, r, 0] * rb[b + 19 + k] + rot[i, r, 1] * rb[b + 22 + k] + rot[i, r, 2] * rb[b + 25 + k]
+        for r in range(3):
+            for k in range(3):
+                inertia[i, r, k] = tmp[r, 0] * rot[i, k, 0] + tmp[r, 1] * rot[i, k, 1] + tmp[r, 2] * rot[i, k, 2]
+        for r in range(3):
+            p_prev[r] = org[i, r]
+            for k in range(3):
+                r_prev[r, k] = rot[i, r, k]
+    for r in range(3):
+        org[N, r] = p_prev[r] + r_prev[r, 0] * rb[TIP] + r_prev[r, 1] * rb[TIP + 1] + r_prev[r, 2] * rb[TIP + 2]
 
 
 @kernel
 def rnea(rb, org, axis, com, inertia, qd, qdd, gravity_on, tau):
     """tau = M qdd + C qd + G (times ``gravity_on``), the Newton-Euler recursion in base axes."""
-    w = np.zeros(3)
-    al = np.zeros(3)
-    acc = -gravity_on * rb[TIP + 3 : TIP + 6]  # the base accelerates against gravity
-    p_prev = np.zeros(3)
-    f = np.zeros((N, 3))
-    n = np.zeros((N, 3))
-    t1, t2, t3 = np.zeros(3), np.zeros(3), np.zeros(3)
+    w, al, acc = np.zeros(3), np.zeros(3), np.zeros(3)
+    for r in range(3):
+        acc[r] = -gravity_on * rb[TIP + 3 + r]  # the base accelerates against gravity
+    f, n = np.zeros((N, 3)), np.zeros((N, 3))
+    t1, t2, t3, rr, wz = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     for i in range(N):
-        r = org[i] - p_prev
-        _cross(w, r, t1)
-        _cross(w, t1, t2)
-        _cross(al, r, t3)
-        acc = acc + t3 + t2
-        wz = axis[i] * qd[i]
+        for r in range(3):
+            rr[r] = org[i, r] - (org[i - 1, r] if i > 0 else 0.0)
+            wz[r] = axis[i, r] * qd[i]
+        _transport(w, al, rr, acc, acc)
         _cross(w, wz, t1)
-        al = al + axis[i] * qdd[i] + t1
-        w = w + wz
-        c = com[i]
-        _cross(w, c, t1)
-        _cross(w, t1, t2)
-        _cross(al, c, t3)
+        for r in range(3):
+            al[r] += axis[i, r] * qdd[i] + t1[r]
+            w[r] += wz[r]
+        _transport(w, al, com[i], acc, t3)
         m = rb[i * BLOCK + 15]
-        f[i] = m * (acc + t3 + t2)
-        iw = inertia[i] @ w
-        _cross(w, iw, t1)
-        n[i] = inertia[i] @ al + t1
-        p_prev = org[i]
-    f_next = np.zeros(3)
-    n_next = np.zeros(3)
+        for r in range(3):
+            f[i, r] = m * t3[r]
+        matvec(inertia[i], w, t2)
+        _cross(w, t2, t1)
+        matvec(inertia[i], al, t3)
+        for r in range(3):
+            n[i, r] = t3[r] + t1[r]
+    fn, nn = np.zeros(3), np.zeros(3)
     for i in range(N - 1, -1, -1):
         _cross(com[i], f[i], t1)
-        _cross(org[i + 1] - org[i], f_next, t2) if i < N - 1 else t2.fill(0.0)
-        n_next = n[i] + t1 + n_next + t2
-        f_next = f[i] + f_next
-        tau[i] = axis[i] @ n_next
+        if i < N - 1:
+            for r in range(3):
+                rr[r] = org[i + 1, r] - org[i, r]
+            _cross(rr, fn, t2)
+        else:
+            t2[:] = 0.0
+        for r in range(3):
+            nn[r] += n[i, r] + t1[r] + t2[r]
+            fn[r] += f[i, r]
+        tau[i] = axis[i, 0] * nn[0] + axis[i, 1] * nn[1] + axis[i, 2] * nn[2]
 
 
 @kernel
@@ -126,13 +163,66 @@ def dynamics_terms(rb, q, qd, mass, bias):
     rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
     axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
     bodies(rb, q, rot, org, axis, com, inertia)
-    zero, col = np.zeros(N), np.zeros(N)
+    zero, col, e = np.zeros(N), np.zeros(N), np.zeros(N)
     for j in range(N):
-        e = np.zeros(N)
+        e[:] = 0.0
         e[j] = 1.0
         rnea(rb, org, axis, com, inertia, zero, e, 0.0, col)
-        mass[:, j] = col
+        for r in range(N):
+            mass[r, j] = col[r]
     rnea(rb, org, axis, com, inertia, qd, zero, 1.0, bias)
+
+
+@kernel
+def coriolis_times(rb, q, qd, v, out):
+    """C(q, qd) v with C in Christoffel form (Mdot - 2C skew-symmetric) into ``out``.
+
+    The Christoffel symbols are symmetric in their last two indices, so C(q, qd) v is the
+    symmetric bilinear form of the quadratic h(w) = C(q, w) w (Newton-Euler without gravity
+    and acceleration): C(q, qd) v = (h(qd + v) - h(qd - v)) / 4 (polarization).
+    """
+    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
+    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+    bodies(rb, q, rot, org, axis, com, inertia)
+    zero, hp, hm, up, um = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
+    for j in range(N):
+        up[j], um[j] = qd[j] + v[j], qd[j] - v[j]
+    rnea(rb, org, axis, com, inertia, up, zero, 0.0, hp)
+    rnea(rb, org, axis, com, inertia, um, zero, 0.0, hm)
+    for j in range(N):
+        out[j] = 0.25 * (hp[j] - hm[j])
+
+
+@kernel
+def gravity_torques(rb, q, out):
+    """G(q) into ``out`` [N m]."""
+    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
+    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+    bodies(rb, q, rot, org, axis, com, inertia)
+    zero = np.zeros(N)
+    rnea(rb, org, axis, com, inertia, zero, zero, 1.0, out)
+
+
+@kernel
+def tip_bias_acceleration(rb, q, qd, out):
+    """J'(q, qd) qd: the tip point's acceleration at qdd = 0, base axes [m/s^2]."""
+    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
+    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+    bodies(rb, q, rot, org, axis, com, inertia)
+    w, al, acc = np.zeros(3), np.zeros(3), np.zeros(3)
+    t1, rr, wz = np.zeros(3), np.zeros(3), np.zeros(3)
+    for i in range(N + 1):
+        for r in range(3):
+            rr[r] = org[i, r] - (org[i - 1, r] if i > 0 else 0.0)
+        _transport(w, al, rr, acc, acc)
+        if i < N:
+            for r in range(3):
+                wz[r] = axis[i, r] * qd[i]
+            _cross(w, wz, t1)
+            for r in range(3):
+                al[r] += t1[r]
+                w[r] += wz[r]
+    out[:] = acc
 
 
 @kernel
@@ -141,16 +231,47 @@ def tip_kinematics(rb, q, pos, jac):
     rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
     axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
     bodies(rb, q, rot, org, axis, com, inertia)
-    pos[:] = org[N]
-    t = np.zeros(3)
+    t, d = np.zeros(3), np.zeros(3)
     for i in range(N):
-        _cross(axis[i], org[N] - org[i], t)
-        jac[:, i] = t
+        for r in range(3):
+            pos[r] = org[N, r]
+            d[r] = org[N, r] - org[i, r]
+        _cross(axis[i], d, t)
+        for r in range(3):
+            jac[r, i] = t[r]
+
+
+@kernel
+def solve(a, rhs, out):
+    """out = a^-1 rhs for a square ``a`` (Gaussian elimination with partial pivoting)."""
+    n = rhs.shape[0]
+    m = np.zeros((n, n + 1))
+    for r in range(n):
+        m[r, n] = rhs[r]
+        for c in range(n):
+            m[r, c] = a[r, c]
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(m[r, c]) > abs(m[piv, c]):
+                piv = r
+        if piv != c:
+            for k in range(n + 1):
+                m[c, k], m[piv, k] = m[piv, k], m[c, k]
+        for r in range(c + 1, n):
+            f = m[r, c] / m[c, c]
+            for k in range(c, n + 1):
+                m[r, k] -= f * m[c, k]
+    for r in range(n - 1, -1, -1):
+        s = m[r, n]
+        for k in range(r + 1, n):
+            s -= m[r, k] * out[k]
+        out[r] = s / m[r, r]
 
 
 @kernel
 def solve_free(mass, rhs, free, out):
-    """out = M^-1 rhs on the free joints (``free[j]`` = 1), 0 on the locked ones (Gaussian elimination)."""
+    """out = M^-1 rhs on the free joints (``free[j]`` = 1), 0 on the locked ones."""
     idx = np.zeros(N, np.int64)
     n = 0
     for j in range(N):
@@ -158,18 +279,11 @@ def solve_free(mass, rhs, free, out):
         if free[j]:
             idx[n] = j
             n += 1
-    a = np.zeros((N, N + 1))
+    a, b, x = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     for r in range(n):
+        b[r] = rhs[idx[r]]
         for c in range(n):
             a[r, c] = mass[idx[r], idx[c]]
-        a[r, n] = rhs[idx[r]]
-    for c in range(n):
-        for r in range(c + 1, n):
-            f = a[r, c] / a[c, c]
-            for k in range(c, n + 1):
-                a[r, k] -= f * a[c, k]
-    for r in range(n - 1, -1, -1):
-        s = a[r, n]
-        for k in range(r + 1, n):
-            s -= a[r, k] * out[idx[k]]
-        out[idx[r]] = s / a[r, r]
+    solve(a, b, x)
+    for r in range(n):
+        out[idx[r]] = x[r]

@@ -40,26 +40,6 @@ def exhaust_factor_w(c: Poly, p_pa: float) -> float:
     return _poly(c, p_pa)
 
 
-def port_factors_w(
-    valve: ValveParams, opens_a: bool, pa_pa: float, pb_pa: float, ps_pa: float, p_lo_pa: float, p_hi_pa: float
-) -> tuple[float, float]:
-    """Full-current flows (W, h = 1) of the two paths a current of one sign opens: the port logic.
-
-    ``opens_a`` (i > 0): supply -> A, B -> exhaust; else A -> exhaust, supply -> B.
-    Pressures are clamped to ``[p_lo_pa, p_hi_pa]`` before evaluating the polynomials.
-    Returns (into A, out of B) for ``opens_a``, else (out of A, into B), both signed so that
-    a positive value is the path's nominal direction.
-    """
-    pa = p_lo_pa if pa_pa < p_lo_pa else (p_hi_pa if pa_pa > p_hi_pa else pa_pa)
-    pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
-    r = ps_pa / valve.p_supply_nominal_pa  # fill paths: ps/ps0 * poly(p ps0/ps), as fill_factor_w
-    if opens_a:
-        c, e, x = valve.fill_a_w, valve.exhaust_b_w, pa / r
-        return r * (c[0] + (c[1] + c[2] * x) * x), e[0] + (e[1] + e[2] * pb) * pb
-    c, e, x = valve.fill_b_w, valve.exhaust_a_w, pb / r
-    return e[0] + (e[1] + e[2] * pa) * pa, r * (c[0] + (c[1] + c[2] * x) * x)
-
-
 #: Layout of a valve's coefficient array (the compiled core's form of :class:`ValveParams`).
 V_FILL_A, V_FILL_B, V_EXHAUST_A, V_EXHAUST_B, V_I_MAX, V_GAMMA, V_PS0 = 0, 3, 6, 9, 12, 13, 14
 V_SIZE = 15
@@ -104,6 +84,35 @@ def flows_w(v, i_ma, pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa):
     return -h * (v[V_EXHAUST_A] + (v[V_EXHAUST_A + 1] + v[V_EXHAUST_A + 2] * pa) * pa), h * fb
 
 
+@kernel
+def port_factors(v, opens_a, pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa):
+    """:func:`port_factors_w` on the coefficient array ``v`` (compiled)."""
+    pa = p_lo_pa if pa_pa < p_lo_pa else (p_hi_pa if pa_pa > p_hi_pa else pa_pa)
+    pb = p_lo_pa if pb_pa < p_lo_pa else (p_hi_pa if pb_pa > p_hi_pa else pb_pa)
+    r = ps_pa / v[V_PS0]  # fill paths: ps/ps0 * poly(p ps0/ps), as fill_factor_w
+    if opens_a:
+        x = pa / r
+        fa = r * (v[V_FILL_A] + (v[V_FILL_A + 1] + v[V_FILL_A + 2] * x) * x)
+        return fa, v[V_EXHAUST_B] + (v[V_EXHAUST_B + 1] + v[V_EXHAUST_B + 2] * pb) * pb
+    x = pb / r
+    fb = r * (v[V_FILL_B] + (v[V_FILL_B + 1] + v[V_FILL_B + 2] * x) * x)
+    return v[V_EXHAUST_A] + (v[V_EXHAUST_A + 1] + v[V_EXHAUST_A + 2] * pa) * pa, fb
+
+
+def port_factors_w(
+    valve: ValveParams, opens_a: bool, pa_pa: float, pb_pa: float, ps_pa: float, p_lo_pa: float, p_hi_pa: float
+) -> tuple[float, float]:
+    """Full-current flows (W, h = 1) of the two paths a current of one sign opens: the port logic.
+
+    ``opens_a`` (i > 0): supply -> A, B -> exhaust; else A -> exhaust, supply -> B.
+    Pressures are clamped to ``[p_lo_pa, p_hi_pa]`` before evaluating the polynomials.
+    Returns (into A, out of B) for ``opens_a``, else (out of A, into B), both signed so that
+    a positive value is the path's nominal direction.
+    """
+    v = valve_coefficients(valve)
+    return port_factors(v, bool(opens_a), float(pa_pa), float(pb_pa), float(ps_pa), float(p_lo_pa), float(p_hi_pa))
+
+
 def chamber_flows_w(
     valve: ValveParams, i_ma: float, pa_pa: float, pb_pa: float, ps_pa: float, p_lo_pa: float, p_hi_pa: float
 ) -> tuple[float, float]:
@@ -124,6 +133,24 @@ def plant_band_pa(air: AirParams, ps_pa: float) -> tuple[float, float]:
     return air.p_atm_pa - ext, ps_pa + ext
 
 
+@kernel
+def back_solve(v, g_desired, kappa_m3, va_m3, vb_m3, pa_pa, pb_pa, ps_pa, p_atm_pa, s_max):
+    """:func:`back_solve_current_ma` on the coefficient array ``v`` (compiled)."""
+    opens_a = g_desired >= 0.0
+    fa, fb = port_factors(v, opens_a, pa_pa, pb_pa, ps_pa, p_atm_pa, ps_pa)
+    authority = fa / va_m3 + fb / vb_m3  # W/m^3 at h = 1
+    c = abs(g_desired) / kappa_m3
+    beta = (1.0 + v[V_GAMMA]) * authority
+    alpha = -v[V_GAMMA] * authority
+    if beta <= 1e-12:
+        s = s_max
+    else:
+        disc = beta * beta + 4.0 * alpha * c
+        s = s_max if disc < 0.0 else 2.0 * c / (beta + math.sqrt(disc))
+    s = min(s, s_max)
+    return s * v[V_I_MAX] if opens_a else -s * v[V_I_MAX]
+
+
 def back_solve_current_ma(
     valve: ValveParams,
     g_desired: float,
@@ -141,19 +168,8 @@ def back_solve_current_ma(
     of ``alpha s^2 + beta s - c = 0`` is taken cancellation-free; ``s`` saturates at ``s_max``.
     Not D/A-quantised (see :func:`dac_quantise_ma`).
     """
-    opens_a = g_desired >= 0.0
-    fa, fb = port_factors_w(valve, opens_a, pa_pa, pb_pa, ps_pa, valve.p_atm_pa, ps_pa)
-    authority = fa / va_m3 + fb / vb_m3  # W/m^3 at h = 1
-    c = abs(g_desired) / kappa_m3
-    beta = (1.0 + valve.gamma) * authority
-    alpha = -valve.gamma * authority
-    if beta <= 1e-12:
-        s = s_max
-    else:
-        disc = beta * beta + 4.0 * alpha * c
-        s = s_max if disc < 0.0 else 2.0 * c / (beta + math.sqrt(disc))
-    s = min(s, s_max)
-    return s * valve.i_max_ma if opens_a else -s * valve.i_max_ma
+    args = (float(g_desired), float(kappa_m3), float(va_m3), float(vb_m3), float(pa_pa), float(pb_pa), float(ps_pa))
+    return back_solve(valve_coefficients(valve), *args, valve.p_atm_pa, float(s_max))
 
 
 def dac_quantise_ma(valve: ValveParams, i_ma: float) -> float:

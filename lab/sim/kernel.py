@@ -23,10 +23,12 @@ import math
 import numpy as np
 
 from lab.jit import kernel
+from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients
+from lab.model.chamber import C_A, C_BORE, C_QA, C_QB, C_R, volumes
 from lab.model.friction import stribeck_friction
 from lab.model.leakage import leak_flow
 from lab.model.rigid_body import dynamics_terms, solve_free, tip_kinematics
-from lab.model.valve import PLANT_EXTENSION, V_SIZE, flows_w, valve_coefficients
+from lab.model.valve import PLANT_EXTENSION, V_SIZE, flows_w
 
 N = 3
 # --- the signals S --------------------------------------------------------------------------
@@ -35,10 +37,7 @@ S_T, S_PS, S_Q, S_QD, S_PA, S_PB, S_ICMD, S_IV, S_VA, S_VB, S_UA, S_UB, S_TAIR, 
 )  # fmt: skip
 S_SIZE = 38
 # --- the plant coefficients P -------------------------------------------------------------
-C_R, C_A, C_QA, C_QB, C_VA0, C_VB0, C_L, C_BORE = range(8)
-C_VALVE = 8  #: the valve's array (lab.model.valve.V_SIZE floats) follows the cylinder's 8
-JOINT = 8 + V_SIZE
-G0 = N * JOINT
+G0 = N * JOINT  #: per joint first: the cylinder's and the valve's arrays (lab.model.actuator)
 K, P_ATM, CP, T_S, R_GAS, PS, LO, HI, I_LIM, STOP_K, STOP_C, FREE = (G0 + i for i in range(12))
 N_FREE, TABLE, T_Z, T_K, T_C, T_MU, T_SLIP = (FREE + 3 + i for i in range(7))
 Q_LO = T_SLIP + 1  #: joint angles at which a chamber's volume reaches zero (3, then 3)
@@ -55,7 +54,8 @@ def begin(t, x, P, S, dx):
     """Copy the base states into S, the nominal supply, zero flows, torques and dx."""
     S[:] = 0.0
     S[S_T] = t
-    S[S_Q : S_Q + 12] = x[0:12]
+    for n in range(12):
+        S[S_Q + n] = x[n]
     S[S_PS] = P[PS]
     dx[:] = 0.0
 
@@ -81,9 +81,7 @@ def valve_flows(P, S):
         lo, hi = P[P_ATM] - ext, ps + ext
     for j in range(N):
         b = j * JOINT
-        xr = P[b + C_R] * (S[S_Q + j] - P[b + C_QA])
-        S[S_VA + j] = P[b + C_A] * xr + P[b + C_VA0]
-        S[S_VB + j] = P[b + C_A] * (P[b + C_L] - xr) + P[b + C_VB0]
+        S[S_VA + j], S[S_VB + j] = volumes(P[b : b + C_VALVE], S[S_Q + j])
         v = P[b + C_VALVE : b + C_VALVE + V_SIZE]
         S[S_UA + j], S[S_UB + j] = flows_w(v, S[S_IV + j], S[S_PA + j], S[S_PB + j], ps, lo, hi)
 
@@ -140,9 +138,11 @@ def table_force(P, RB, q, qd, f):
     f[:] = 0.0
     if P[TABLE] == 0.0:
         return
-    pos, jac = np.zeros(3), np.zeros((3, 3))
+    pos, jac, v = np.zeros(3), np.zeros((3, 3)), np.zeros(3)
     tip_kinematics(RB, q, pos, jac)
-    contact_force(P[T_Z], P[T_K], P[T_C], P[T_MU], P[T_SLIP], pos, jac @ qd, f)
+    for r in range(3):
+        v[r] = jac[r, 0] * qd[0] + jac[r, 1] * qd[1] + jac[r, 2] * qd[2]
+    contact_force(P[T_Z], P[T_K], P[T_C], P[T_MU], P[T_SLIP], pos, v, f)
 
 
 @kernel
@@ -150,19 +150,24 @@ def motion(P, RB, S, dx):
     """q'' of the free joints from (27) with the table's force through J^T; q' = qd."""
     if P[N_FREE] == 0:
         return
-    q, qd = S[S_Q : S_Q + 3].copy(), S[S_QD : S_QD + 3].copy()
-    tau = S[S_TAIR : S_TAIR + 3] + S[S_TEXT : S_TEXT + 3]
+    q, qd, tau = np.zeros(3), np.zeros(3), np.zeros(3)
+    for j in range(N):
+        q[j], qd[j] = S[S_Q + j], S[S_QD + j]
+        tau[j] = S[S_TAIR + j] + S[S_TEXT + j]
     if P[TABLE] != 0.0:
         f = np.zeros(3)
         table_force(P, RB, q, qd, f)
         if f[2] != 0.0:
             pos, jac = np.zeros(3), np.zeros((3, 3))
             tip_kinematics(RB, q, pos, jac)
-            tau += jac.T @ f
+            for j in range(N):
+                tau[j] += jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2]
     mass, bias = np.zeros((3, 3)), np.zeros(3)
     dynamics_terms(RB, q, qd, mass, bias)
+    for j in range(N):
+        tau[j] -= bias[j]
     qdd = np.zeros(3)
-    solve_free(mass, tau - bias, P[FREE : FREE + 3], qdd)
+    solve_free(mass, tau, P[FREE : FREE + 3], qdd)
     for j in range(N):
         if P[FREE + j]:
             dx[j] = qd[j]
@@ -267,15 +272,22 @@ def derivative(t, x, i_cmd, P, RB, EK, EO, EPO, EP, S, dx):
 def rk4(t, x, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S):
     """``n_sub`` classical RK4 steps of ``h`` [s] with the current held (ZOH, §8.2); a new state."""
     n = x.shape[0]
-    k1, k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    k1, k2, k3, k4, z = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     y = x.copy()
     hh, h6 = 0.5 * h, h / 6.0
     for _ in range(n_sub):
         derivative(t, y, i_cmd, P, RB, EK, EO, EPO, EP, S, k1)
-        derivative(t + hh, y + hh * k1, i_cmd, P, RB, EK, EO, EPO, EP, S, k2)
-        derivative(t + hh, y + hh * k2, i_cmd, P, RB, EK, EO, EPO, EP, S, k3)
-        derivative(t + h, y + h * k3, i_cmd, P, RB, EK, EO, EPO, EP, S, k4)
-        y = y + h6 * (k1 + 2.0 * (k2 + k3) + k4)
+        for m in range(n):
+            z[m] = y[m] + hh * k1[m]
+        derivative(t + hh, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k2)
+        for m in range(n):
+            z[m] = y[m] + hh * k2[m]
+        derivative(t + hh, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k3)
+        for m in range(n):
+            z[m] = y[m] + h * k3[m]
+        derivative(t + h, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k4)
+        for m in range(n):
+            y[m] += h6 * (k1[m] + 2.0 * (k2[m] + k3[m]) + k4[m])
         t += h
     return y
 
@@ -318,11 +330,8 @@ def plant_coefficients(
     air = params.air
     ps = air.p_supply_pa if p_supply_pa is None else p_supply_pa
     out = np.zeros(P_SIZE)
-    for j, (c, v) in enumerate(zip(params.cylinders, params.valves)):
-        b = j * JOINT
-        out[b : b + 8] = (c.pulley_radius_m, c.area_m2, c.q_a_end_rad, c.q_b_end_rad, c.dead_volume_a_m3,
-                          c.dead_volume_b_m3, c.stroke_m, c.bore_m)  # fmt: skip
-        out[b + C_VALVE : b + JOINT] = valve_coefficients(v)
+    out[:G0] = actuator_coefficients(params)
+    for j, c in enumerate(params.cylinders):
         out[Q_LO + j] = c.q_a_end_rad - c.dead_volume_a_m3 / (c.area_m2 * c.pulley_radius_m)
         out[Q_HI + j] = c.q_b_end_rad + c.dead_volume_b_m3 / (c.area_m2 * c.pulley_radius_m)
     ext = PLANT_EXTENSION * (ps - air.p_atm_pa)
