@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from lab.control.hierarchy import TorqueHierarchy
+from lab.control.measurement import Measurement
 from lab.control.references import FivePoseTrajectory
 from lab.control.torque import NonlinearTorque, ProportionalTorque
 from lab.control.tracking import ComputedTorque, SlotineLi
@@ -28,7 +29,6 @@ from lab.sim.effects import Effect
 from lab.sim.experiments import PLANTS
 from lab.sim.motion_experiments import OUTER_LOOPS, HybridSettings, TrajectorySettings, run_hybrid_force, run_trajectory
 from lab.sim.plant import Plant
-from lab.sim.sensors import Measurement
 
 EFFORT = np.array([101.2, 101.2, 44.7])  # URDF effort limits [N m] (ROBOT_SPEC.md)
 

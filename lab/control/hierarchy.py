@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from lab.control.measurement import Measurement
 from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque
 from lab.errors import SimulationDiverged
-from lab.sim.sensors import Measurement
 
 
 class TorqueHierarchy:

@@ -106,9 +106,13 @@ class TableCircle:
             )
         return w * (0.5 * tr + tau - tr), w, 0.0
 
+    def force_ramp(self, t: float) -> float:
+        """The fraction of the normal force commanded at ``t`` [s]: a quintic from 0 to 1."""
+        return quintic(t / self.force_ramp_s)[0]
+
     def normal_force_n(self, t: float) -> float:
         """Commanded normal force [N], ramped in smoothly (quintic)."""
-        return self.force_n * quintic(t / self.force_ramp_s)[0]
+        return self.force_n * self.force_ramp(t)
 
     def sample(self, t: float) -> tuple[list[float], list[float], list[float]]:
         """(x_d [m], xd_d [m/s], xdd_d [m/s^2]) of the tip in the base frame at ``t`` [s]."""

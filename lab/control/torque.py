@@ -10,12 +10,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lab.control.measurement import Measurement
 from lab.jit import kernel
 from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients, torque_nm
 from lab.model.chamber import C_A, C_R, volumes
 from lab.model.valve import back_solve
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.sensors import Measurement
 
 
 def _three(v: float | tuple[float, ...]) -> tuple[float, ...]:

@@ -34,8 +34,8 @@ from lab.logs import write_run
 from lab.model.arm import ArmModel
 from lab.params import N_JOINTS, load_params
 from lab.sim.experiments import PlantSettings, balanced_pressures, make_plant, mid_stroke_q, sidecar
+from lab.sim.motion_experiments import e4_table
 from lab.sim.mystery import draw_mystery
-from lab.sim.plant import TableContact
 from lab.sim.sensors import Sensors
 from lab.sim.simulator import MEASURED_COLUMNS, Simulation
 
@@ -151,10 +151,7 @@ class Engine:
         table = None
         if s.mode == "hybrid_force":
             circle = TableCircle(force_n=s.force_n, laps=1e6)
-            # a wider Coulomb smoothing than E4's 5 mm/s keeps the live contact at 4 RK4 steps a tick
-            table = TableContact(
-                plane_z_m=circle.plane_z_m, slip_smoothing_m_s=0.02, max_normal_force_n=1.3 * RANGES["force_n"][1] + 20.0
-            )
+            table = e4_table(circle, RANGES["force_n"][1])  # E4's table, the step chosen for the largest force
             q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])
         else:
             traj = FivePoseTrajectory()
@@ -168,7 +165,7 @@ class Engine:
             names = ("x_ref", "y_ref", "z_ref", "fz_ref", "tau_ref1", "tau_ref2", "tau_ref3")
 
             def policy(m):
-                fn = self.settings.force_n * min(m.t, 1.0)
+                fn = self.settings.force_n * circle.force_ramp(m.t)  # E4's quintic ramp, the live force
                 x_d, xd_d, xdd_d = circle.sample(m.t)
                 qd = level1.joint_velocity(m)
                 currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, x_d, xd_d, xdd_d, fn))

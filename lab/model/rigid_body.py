@@ -64,12 +64,13 @@ def matvec(m, v, out):
 @kernel
 def _transport(w, al, r, acc, out):
     """out = acc + al x r + w x (w x r): the acceleration of a point ``r`` further on the body."""
-    t1, t2, t3 = np.zeros(3), np.zeros(3), np.zeros(3)
-    _cross(w, r, t1)
-    _cross(w, t1, t2)
-    _cross(al, r, t3)
-    for k in range(3):
-        out[k] = acc[k] + t3[k] + t2[k]
+    c0 = w[1] * r[2] - w[2] * r[1]
+    c1 = w[2] * r[0] - w[0] * r[2]
+    c2 = w[0] * r[1] - w[1] * r[0]
+    out0 = acc[0] + al[1] * r[2] - al[2] * r[1] + w[1] * c2 - w[2] * c1
+    out1 = acc[1] + al[2] * r[0] - al[0] * r[2] + w[2] * c0 - w[0] * c2
+    out2 = acc[2] + al[0] * r[1] - al[1] * r[0] + w[0] * c1 - w[1] * c0
+    out[0], out[1], out[2] = out0, out1, out2
 
 
 @kernel
@@ -158,11 +159,14 @@ def rnea(rb, org, axis, com, inertia, qd, qdd, gravity_on, tau):
 
 
 @kernel
-def dynamics_terms(rb, q, qd, mass, bias):
-    """M(q) into ``mass`` (3x3) and C(q, qd) qd + G(q) into ``bias`` (3)."""
-    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
-    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
-    bodies(rb, q, rot, org, axis, com, inertia)
+def body_arrays():
+    """Empty arrays for :func:`bodies`: rot, org, axis, com, inertia."""
+    return np.zeros((N, 3, 3)), np.zeros((N + 1, 3)), np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+
+
+@kernel
+def dynamics_of_bodies(rb, org, axis, com, inertia, qd, mass, bias):
+    """M into ``mass`` and C qd + G into ``bias`` from the poses of :func:`bodies`."""
     zero, col, e = np.zeros(N), np.zeros(N), np.zeros(N)
     for j in range(N):
         e[:] = 0.0
@@ -174,6 +178,14 @@ def dynamics_terms(rb, q, qd, mass, bias):
 
 
 @kernel
+def dynamics_terms(rb, q, qd, mass, bias):
+    """M(q) into ``mass`` (3x3) and C(q, qd) qd + G(q) into ``bias`` (3)."""
+    rot, org, axis, com, inertia = body_arrays()
+    bodies(rb, q, rot, org, axis, com, inertia)
+    dynamics_of_bodies(rb, org, axis, com, inertia, qd, mass, bias)
+
+
+@kernel
 def coriolis_times(rb, q, qd, v, out):
     """C(q, qd) v with C in Christoffel form (Mdot - 2C skew-symmetric) into ``out``.
 
@@ -181,8 +193,7 @@ def coriolis_times(rb, q, qd, v, out):
     symmetric bilinear form of the quadratic h(w) = C(q, w) w (Newton-Euler without gravity
     and acceleration): C(q, qd) v = (h(qd + v) - h(qd - v)) / 4 (polarization).
     """
-    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
-    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+    rot, org, axis, com, inertia = body_arrays()
     bodies(rb, q, rot, org, axis, com, inertia)
     zero, hp, hm, up, um = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
     for j in range(N):
@@ -196,8 +207,7 @@ def coriolis_times(rb, q, qd, v, out):
 @kernel
 def gravity_torques(rb, q, out):
     """G(q) into ``out`` [N m]."""
-    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
-    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+    rot, org, axis, com, inertia = body_arrays()
     bodies(rb, q, rot, org, axis, com, inertia)
     zero = np.zeros(N)
     rnea(rb, org, axis, com, inertia, zero, zero, 1.0, out)
@@ -206,8 +216,7 @@ def gravity_torques(rb, q, out):
 @kernel
 def tip_bias_acceleration(rb, q, qd, out):
     """J'(q, qd) qd: the tip point's acceleration at qdd = 0, base axes [m/s^2]."""
-    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
-    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+    rot, org, axis, com, inertia = body_arrays()
     bodies(rb, q, rot, org, axis, com, inertia)
     w, al, acc = np.zeros(3), np.zeros(3), np.zeros(3)
     t1, rr, wz = np.zeros(3), np.zeros(3), np.zeros(3)
@@ -226,11 +235,8 @@ def tip_bias_acceleration(rb, q, qd, out):
 
 
 @kernel
-def tip_kinematics(rb, q, pos, jac):
-    """Tip position (base frame) into ``pos`` and its 3x3 translational Jacobian into ``jac``."""
-    rot, org = np.zeros((N, 3, 3)), np.zeros((N + 1, 3))
-    axis, com, inertia = np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
-    bodies(rb, q, rot, org, axis, com, inertia)
+def tip_of_bodies(org, axis, pos, jac):
+    """Tip position into ``pos`` and its translational Jacobian into ``jac`` from :func:`bodies`."""
     t, d = np.zeros(3), np.zeros(3)
     for i in range(N):
         for r in range(3):
@@ -239,6 +245,14 @@ def tip_kinematics(rb, q, pos, jac):
         _cross(axis[i], d, t)
         for r in range(3):
             jac[r, i] = t[r]
+
+
+@kernel
+def tip_kinematics(rb, q, pos, jac):
+    """Tip position (base frame) into ``pos`` and its 3x3 translational Jacobian into ``jac``."""
+    rot, org, axis, com, inertia = body_arrays()
+    bodies(rb, q, rot, org, axis, com, inertia)
+    tip_of_bodies(org, axis, pos, jac)
 
 
 @kernel

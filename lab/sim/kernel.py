@@ -27,7 +27,7 @@ from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients
 from lab.model.chamber import C_A, C_BORE, C_QA, C_QB, C_R, volumes
 from lab.model.friction import stribeck_friction
 from lab.model.leakage import leak_flow
-from lab.model.rigid_body import dynamics_terms, solve_free, tip_kinematics
+from lab.model.rigid_body import bodies, body_arrays, dynamics_of_bodies, solve_free, tip_kinematics, tip_of_bodies
 from lab.model.valve import PLANT_EXTENSION, V_SIZE, flows_w
 
 N = 3
@@ -133,16 +133,22 @@ def contact_force(plane_z, k_e, c_e, mu, slip_v, pos, v, f):
 
 
 @kernel
+def _table_force_of(P, pos, jac, qd, f):
+    v = np.zeros(3)
+    for r in range(3):
+        v[r] = jac[r, 0] * qd[0] + jac[r, 1] * qd[1] + jac[r, 2] * qd[2]
+    contact_force(P[T_Z], P[T_K], P[T_C], P[T_MU], P[T_SLIP], pos, v, f)
+
+
+@kernel
 def table_force(P, RB, q, qd, f):
     """Force of the plant's table on the tip [N], base frame (zero with no table)."""
     f[:] = 0.0
     if P[TABLE] == 0.0:
         return
-    pos, jac, v = np.zeros(3), np.zeros((3, 3)), np.zeros(3)
+    pos, jac = np.zeros(3), np.zeros((3, 3))
     tip_kinematics(RB, q, pos, jac)
-    for r in range(3):
-        v[r] = jac[r, 0] * qd[0] + jac[r, 1] * qd[1] + jac[r, 2] * qd[2]
-    contact_force(P[T_Z], P[T_K], P[T_C], P[T_MU], P[T_SLIP], pos, v, f)
+    _table_force_of(P, pos, jac, qd, f)
 
 
 @kernel
@@ -154,16 +160,16 @@ def motion(P, RB, S, dx):
     for j in range(N):
         q[j], qd[j] = S[S_Q + j], S[S_QD + j]
         tau[j] = S[S_TAIR + j] + S[S_TEXT + j]
+    rot, org, axis, com, inertia = body_arrays()
+    bodies(RB, q, rot, org, axis, com, inertia)  # once: the table and the dynamics share the poses
     if P[TABLE] != 0.0:
-        f = np.zeros(3)
-        table_force(P, RB, q, qd, f)
-        if f[2] != 0.0:
-            pos, jac = np.zeros(3), np.zeros((3, 3))
-            tip_kinematics(RB, q, pos, jac)
-            for j in range(N):
-                tau[j] += jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2]
+        f, pos, jac = np.zeros(3), np.zeros(3), np.zeros((3, 3))
+        tip_of_bodies(org, axis, pos, jac)
+        _table_force_of(P, pos, jac, qd, f)
+        for j in range(N):
+            tau[j] += jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2]
     mass, bias = np.zeros((3, 3)), np.zeros(3)
-    dynamics_terms(RB, q, qd, mass, bias)
+    dynamics_of_bodies(RB, org, axis, com, inertia, qd, mass, bias)
     for j in range(N):
         tau[j] -= bias[j]
     qdd = np.zeros(3)

@@ -72,6 +72,11 @@ class HybridSettings:
         _finite_positive("duration_s", self.duration_s)
 
 
+def e4_table(circle: TableCircle, max_force_n: float, friction_coeff: float = 0.1) -> TableContact:
+    """E4's table under ``circle``: Teflon on the table; the step is chosen for ``max_force_n`` [N]."""
+    return TableContact(plane_z_m=circle.plane_z_m, friction_coeff=friction_coeff, max_normal_force_n=1.3 * max_force_n + 20.0)
+
+
 def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E3 through the hierarchy: outer law (28) or (33), torque loop (17)."""
     plant = make_plant(ps, ())
@@ -108,7 +113,7 @@ def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> t
 def run_hybrid_force(s: HybridSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E4: hybrid control (36)-(37) with the F/T sensor only monitored."""
     circle = TableCircle(force_n=s.force_n, laps=s.laps)
-    table = TableContact(plane_z_m=circle.plane_z_m, friction_coeff=s.table_friction, max_normal_force_n=1.3 * s.force_n + 20.0)
+    table = e4_table(circle, s.force_n, s.table_friction)
     plant = make_plant(ps, (), table=table)
     arm, params = plant.nominal_arm, plant.params
     q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])  # elbow up

@@ -7,23 +7,10 @@ Noise comes from a seeded generator, drawn in blocks so a tick costs a few list 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from lab.control.measurement import Measurement
 from lab.params import N_JOINTS, SensorParams
-
-
-@dataclass(slots=True)
-class Measurement:
-    """One tick's measured signals (SI; what a controller on the real arm has)."""
-
-    t: float  #: [s]
-    q: list[float]  #: encoder angles [rad]
-    pa: list[float]  #: chamber A pressures, absolute [Pa]
-    pb: list[float]  #: chamber B pressures, absolute [Pa]
-    ps: float  #: supply pressure, absolute [Pa]
-    f_tip: list[float]  #: F/T sensor, force on the environment [N]
 
 
 class Sensors:

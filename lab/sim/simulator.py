@@ -19,11 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.control.measurement import Measurement
 from lab.errors import SimulationDiverged
 from lab.model.valve import dac_quantise_ma
 from lab.params import N_JOINTS
 from lab.sim.plant import Plant, rk4_step
-from lab.sim.sensors import Measurement, Sensors
+from lab.sim.sensors import Sensors
 
 #: The logged columns of every run, in this order, before the policy's references.
 MEASURED_COLUMNS = ("t", "q1", "q2", "q3", "pa1", "pa2", "pa3", "pb1", "pb2", "pb3", "i1", "i2", "i3", "ps", "fx", "fy", "fz")

@@ -1,0 +1,67 @@
+"""Each experiment is one definition: a dashboard Engine recording and ``simulate`` of the same
+experiment, settings and seed agree sample for sample (issue 10 item 2)."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+
+import numpy as np
+import pytest
+
+from lab.dashboard.engine import Engine
+from lab.dashboard.settings import Settings
+from lab.logs import read_run
+from lab.sim import experiments as ex
+from lab.sim import motion_experiments as mx
+
+TICKS = 300
+
+
+def recorded(engine: Engine, name: str, tmp_path) -> dict[str, np.ndarray]:
+    with zipfile.ZipFile(io.BytesIO(engine.recording_zip())) as z:
+        z.extractall(tmp_path)
+    return read_run(tmp_path / f"{name}.csv").columns
+
+
+def assert_same_samples(dash: dict, cli: dict) -> None:
+    shared = [c for c in cli if c in dash]
+    assert {"t", "q1", "pa1", "pb3", "i1", "i3", "ps"} <= set(shared), shared
+    n = len(dash["t"])
+    for c in shared:
+        np.testing.assert_array_equal(dash[c], cli[c][:n], err_msg=c)
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_torque_sine_dashboard_equals_simulate(tmp_path, seed):
+    engine = Engine(Settings(mode="torque_sine", frequency_hz=2.0, amplitude_nm=12.0, k_tau_per_s=55.0, seed=seed))
+    engine.advance(TICKS)
+    s = ex.TorqueSineSettings(frequency_hz=2.0, amplitude_nm=12.0, k_tau_per_s=55.0, duration_s=TICKS / 500.0)
+    result, _ = ex.run_torque_sine(s, ex.PLANTS["bench"], seed)
+    assert_same_samples(recorded(engine, "nonlinear", tmp_path), result.columns)
+
+
+def test_trajectory_dashboard_equals_simulate(tmp_path):
+    engine = Engine(Settings(mode="trajectory", outer="slotine_li", seed=3))
+    engine.advance(TICKS)
+    result, _ = mx.run_trajectory(mx.TrajectorySettings(duration_s=TICKS / 500.0), ex.PLANTS["bench"], 3)
+    assert_same_samples(recorded(engine, "trajectory", tmp_path), result.columns)
+
+
+def test_hybrid_force_dashboard_equals_simulate(tmp_path):
+    """E4's table and quintic force ramp in both (the dashboard used to ramp linearly)."""
+    engine = Engine(Settings(mode="hybrid_force", force_n=240.0, k_tau_per_s=60.0, seed=2))
+    engine.advance(TICKS)
+    result, _ = mx.run_hybrid_force(mx.HybridSettings(force_n=240.0, duration_s=TICKS / 500.0), ex.PLANTS["bench"], 2)
+    dash = recorded(engine, "hybrid_force", tmp_path)
+    assert_same_samples(dash, result.columns)
+    assert {"fz", "fz_ref", "x_ref"} <= set(dash)
+
+
+def test_controllers_do_not_import_the_simulator():
+    """Imports flow one way (model <- controllers <- simulation): nothing in lab/control names lab.sim."""
+    from pathlib import Path
+
+    control = Path(__file__).resolve().parents[1] / "lab" / "control"
+    offenders = [p.name for p in control.glob("*.py") if "lab.sim" in p.read_text()]
+    assert offenders == []
