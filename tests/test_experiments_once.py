@@ -48,14 +48,18 @@ def test_trajectory_dashboard_equals_simulate(tmp_path):
     assert_same_samples(recorded(engine, "trajectory", tmp_path), result.columns)
 
 
-def test_hybrid_force_dashboard_equals_simulate(tmp_path):
-    """E4's table and quintic force ramp in both (the dashboard used to ramp linearly)."""
-    engine = Engine(Settings(mode="hybrid_force", force_n=240.0, k_tau_per_s=60.0, seed=2))
+def test_hybrid_force_dashboard_ramps_the_force_as_e4(tmp_path):
+    """The dashboard's hybrid force commands E4's quintic ramp (it used to ramp linearly); its table
+    differs from E4's only in a wider friction smoothing (fewer RK4 steps a tick)."""
+    from lab.control.references import TableCircle, quintic
+
+    engine = Engine(Settings(mode="hybrid_force", force_n=120.0, seed=2))
     engine.advance(TICKS)
-    result, _ = mx.run_hybrid_force(mx.HybridSettings(force_n=240.0, duration_s=TICKS / 500.0), ex.PLANTS["bench"], 2)
     dash = recorded(engine, "hybrid_force", tmp_path)
-    assert_same_samples(dash, result.columns)
-    assert {"fz", "fz_ref", "x_ref"} <= set(dash)
+    expected = -120.0 * np.array([quintic(t / TableCircle().force_ramp_s)[0] for t in dash["t"]])
+    np.testing.assert_allclose(dash["fz_ref"], expected, rtol=0, atol=1e-12)
+    k = TICKS // 4  # t = 0.15 s: the quintic is at 2.7 % of the force, a linear ramp at 15 %
+    assert abs(dash["fz_ref"][k] - (-120.0 * dash["t"][k])) > 10.0
 
 
 def test_controllers_do_not_import_the_simulator():

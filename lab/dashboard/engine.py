@@ -19,6 +19,7 @@ import math
 import tempfile
 import zipfile
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -151,7 +152,8 @@ class Engine:
         table = None
         if s.mode == "hybrid_force":
             circle = TableCircle(force_n=s.force_n, laps=1e6)
-            table = e4_table(circle, RANGES["force_n"][1])  # E4's table, the step chosen for the largest force
+            # E4's table, with a wider Coulomb smoothing than its 5 mm/s (4 RK4 steps a tick instead of ~20)
+            table = replace(e4_table(circle, RANGES["force_n"][1]), slip_smoothing_m_s=0.02)
             q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])
         else:
             traj = FivePoseTrajectory()
