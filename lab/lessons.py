@@ -1,6 +1,7 @@
 """The guided course: a lesson is one file ``lessons/NN_name.py`` defining ``LESSON``.
 
-A :class:`Lesson` has a title and learning goals, steps of Markdown text that set the
+A :class:`Lesson` has a title and learning goals, a complete baseline of settings it starts
+from (and "Reset" returns to), steps of Markdown text that set the
 dashboard's settings as the student goes, an objective that a "Check" button verifies from
 the student's own session, and questions to think about. Run as a script with
 ``--headless --out DIR``, a lesson runs its experiments, saves its figures, prints its checks
@@ -34,6 +35,8 @@ class Objective:
 
     text: str
     check: Callable
+    #: ``score(engine) -> float``, lower is better (the tuning challenge: changes made), or None
+    score: Callable | None = None
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,15 @@ class Lesson:
     questions: tuple[str, ...]
     #: ``headless(out_dir) -> list[(check name, passed, detail)]``: the script's experiments
     headless: Callable
+    #: where the lesson starts: the settings that differ from the lab's defaults (see :meth:`start`)
+    baseline: dict = field(default_factory=dict)
+
+    def start(self) -> dict:
+        """The lesson's complete starting settings: every setting a preset sets (the lab's
+        defaults, then :attr:`baseline`), so nothing of an earlier lesson carries over."""
+        from lab.dashboard.settings import complete
+
+        return complete(**self.baseline)
 
     def markdown(self) -> str:
         """The lesson's front page."""

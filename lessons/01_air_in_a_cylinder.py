@@ -117,6 +117,7 @@ LESSON = Lesson(
         "What would a chamber volume twice as large do to the 90 % fill time?",
     ),
     headless=headless,
+    baseline={},  # the lab's defaults: the torque sine at 1 Hz on the realistic plant
 )
 
 if __name__ == "__main__":

@@ -74,7 +74,11 @@ LESSON = Lesson(
             "near the stroke ends, where V is small and the loop gain ∝ 1/V is large.",
             {"kp_ma_per_nm": 2.0},
         ),
-        Step("Turn the valve dynamics off: most of the remaining 5 Hz error was the 40 Hz spool.", {"valve_dynamics": False}),
+        Step(
+            "Back to K_P = 1.5 and raise the nonlinear law's K to 80/s: the error decays faster, e^(-K t) (18), "
+            "so the 5 Hz peak error falls to about 9 %, with the realistic 40 Hz valve still on. Press Check.",
+            {"kp_ma_per_nm": 1.5, "k_tau_per_s": 80.0},
+        ),
     ),
     objective=Objective(
         "At 5 Hz with the realistic valve, bring the nonlinear law's peak error below 20 % of the amplitude.", objective
@@ -85,6 +89,7 @@ LESSON = Lesson(
         "Why does the error at 5 Hz sit in quadrature with tau_d?",
     ),
     headless=headless,
+    baseline={"kp_ma_per_nm": 1.5},
 )
 
 if __name__ == "__main__":

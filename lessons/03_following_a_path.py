@@ -78,8 +78,9 @@ LESSON = Lesson(
             "Turn friction off: the error drops several-fold. Friction, not the valve, dominates the 1-3°.", {"friction": False}
         ),
         Step(
-            "Turn friction back on and raise Λ (or ω) until every joint tracks within 1.5°.",
-            {"friction": True, "outer": "slotine_li"},
+            "Turn friction back on and raise Slotine-Li's Λ to 12/s: the error dynamics stiffen and every "
+            "joint tracks within about 1.2°. Press Check (or raise Λ further).",
+            {"friction": True, "outer": "slotine_li", "lambda_per_s": 12.0},
         ),
     ),
     objective=Objective("With friction and valve dynamics on, track the five poses within 1.5° RMS on every joint.", objective),
@@ -89,6 +90,7 @@ LESSON = Lesson(
         "Why does the ideal plant track to hundredths of a degree and not exactly?",
     ),
     headless=headless,
+    baseline={"mode": "trajectory", "outer": "slotine_li"},
 )
 
 if __name__ == "__main__":

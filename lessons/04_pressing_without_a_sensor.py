@@ -74,6 +74,7 @@ LESSON = Lesson(
         "How could the lap-periodic estimate error be calibrated out?",
     ),
     headless=headless,
+    baseline={"mode": "hybrid_force", "force_n": 50.0},
 )
 
 if __name__ == "__main__":

@@ -76,8 +76,10 @@ LESSON = Lesson(
     ),
     steps=(
         Step(
-            "Open the Diagnose tab and start a mystery plant: the server hides one unmodelled effect (friction, "
-            "valve lag, a delay, a leak, heat transfer, supply droop, flow saturation or a payload) in your plants.",
+            "Open the Diagnose tab and start a mystery plant (or your teacher starts one): the server hides one more "
+            "effect (friction, valve lag, a delay, a leak, heat transfer, supply droop, flow saturation or a payload) "
+            "in your plants. The diagnosis compares your runs with the plant you already know, the bench plant: "
+            "seal friction, the 40 Hz valve lag and the ±10 mA driver; what is left beyond it is the hidden effect.",
             {"mode": "trajectory"},
         ),
         Step(
@@ -98,6 +100,7 @@ LESSON = Lesson(
         "Why can the torque sine with the arm held still not reveal a payload?",
     ),
     headless=headless,
+    baseline={"mode": "trajectory"},
 )
 
 if __name__ == "__main__":

@@ -113,6 +113,7 @@ LESSON = Lesson(
     objective=Objective(
         f"5 Hz torque error below {TORQUE_TARGET_PCT:g} % and trajectory error below {TRACK_TARGET_DEG:g}° under realistic effects, with the fewest changes.",
         objective,
+        score=lambda engine: float(len(changes(engine))),
     ),
     questions=(
         "What limits K from above on this plant (MODEL.md §7.2)?",
@@ -120,6 +121,7 @@ LESSON = Lesson(
         "What is the least number of changes, and why can one not do both?",
     ),
     headless=headless,
+    baseline={},  # the lab's defaults: the challenge counts changes from them
 )
 
 if __name__ == "__main__":

@@ -116,6 +116,7 @@ LESSON = Lesson(
         "Scaled to 76.2 mm these seals give 30-60 % of MODEL.md's τ_C: which is closer to the real arm, and why?",
     ),
     headless=headless,
+    baseline={"mode": "hybrid_force", "force_n": 220.0},
 )
 
 if __name__ == "__main__":

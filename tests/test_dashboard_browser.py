@@ -44,7 +44,7 @@ FLAGS = [
     "--disable-sync",
     "--enable-unsafe-swiftshader",
 ]
-VIEWPORT = {"width": 1200, "height": 800}
+VIEWPORT = {"width": 1400, "height": 900}
 K_LABEL = "Torque gain K [1/s]"
 F_LABEL = "Sine frequency [Hz]"
 
@@ -67,7 +67,7 @@ class Served:
         self.log_path = log_dir / f"server-{self.port}.log"
         self._log = self.log_path.open("w")
         self.proc = subprocess.Popen(
-            [sys.executable, "server.py", "--port", str(self.port), *args],
+            [sys.executable, "server.py", "--port", str(self.port), "--teacher-port", str(_free_port()), *args],
             cwd=ROOT,
             stdout=self._log,
             stderr=subprocess.STDOUT,
@@ -79,13 +79,20 @@ class Served:
                 raise RuntimeError(f"server.py exited with {self.proc.returncode}:\n{self.log()}")
             try:
                 with urllib.request.urlopen(self.url, timeout=1.0) as r:
-                    if r.status == 200:
+                    if r.status == 200 and "teacher's page" in self.log():
                         break
             except OSError:
                 pass
             if time.monotonic() > deadline:
                 raise RuntimeError(f"server.py did not answer on {self.url} within 30 s:\n{self.log()}")
             time.sleep(0.1)
+
+    @property
+    def teacher_url(self) -> str:
+        """The teacher's link, as the server printed it in its terminal."""
+        m = re.search(r"teacher's page \(keep this link to yourself\): (\S+)", self.log())
+        assert m, self.log()
+        return m.group(1).replace("localhost", "127.0.0.1")
 
     def log(self) -> str:
         if not self._log.closed:
@@ -144,10 +151,11 @@ def _open(browser, url: str):
     """A new browser context (= a new session) with its page connected to the dashboard."""
     context = browser.new_context(viewport=VIEWPORT)
     page = context.new_page()
+    page.set_default_timeout(90_000)  # two software-WebGL tabs on a loaded 2-core machine are slow
     page.goto(url)
     # connected: the session's own GUI (sent over the websocket) is on the page
     t0 = time.monotonic()
-    page.get_by_text("Bobrow & McDonell", exact=False).wait_for(timeout=30_000)
+    page.get_by_text("Bobrow & McDonell", exact=False).wait_for(timeout=120_000)
     print(f"connected in {time.monotonic() - t0:.1f} s")
     return context, page
 
@@ -287,9 +295,9 @@ def _dark_blue(rgb: np.ndarray) -> np.ndarray:
 
 
 def _scene_clip(page) -> dict:
-    """The part of the viewport left of the GUI panel (the 3D scene only, no uPlot canvases)."""
-    panel = page.get_by_test_id("floating-panel-handle").first.bounding_box()
-    return {"x": 0, "y": 0, "width": panel["x"] - 10, "height": VIEWPORT["height"]}
+    """The 3D scene between the docked panels (the lesson and plots left, the controls right)."""
+    box = page.locator("canvas").first.bounding_box()
+    return {"x": box["x"], "y": 0, "width": box["width"], "height": VIEWPORT["height"]}
 
 
 # --- the tests ------------------------------------------------------------------------------
@@ -318,7 +326,7 @@ def _close_shared_page() -> None:
 def test_page_connects_and_shows_the_torque_mode(page, shots):
     page.get_by_text("pneumatic-lab").first.wait_for()
     assert _combobox_value(page, "Experiment") == "Torque sine (arm held)"
-    page.get_by_text("Torque [N·m]: nonlinear (17) vs proportional, same reference").wait_for()
+    page.get_by_text("Torque [N·m]: nonlinear (17) vs proportional").wait_for()
     page.get_by_text("Chamber pressures [kPa abs]").wait_for()
     assert _slider_value(page, K_LABEL) == 40.0
     assert _slider_value(page, F_LABEL) == 1.0
@@ -344,19 +352,20 @@ def test_canvas_shows_the_arm(page, shots):
     # the URDF colour itself passes the classifier (so it tracks the model's material)
     assert _dark_blue(np.array([[[round(255 * c) for c in _cylinder_rgba()]]]))[0, 0]
     assert n_arm > 1500, f"only {n_arm} pixels of the air cylinders' blue on the 3D canvas"
-    ys, xs = np.nonzero(mask)
-    w = clip["width"]
-    # the arm stands in the middle of the scene: nothing of its colour at the left edge
-    assert 0.3 * w < np.median(xs) < 0.9 * w, np.median(xs)
-    assert mask[:, : int(0.2 * w)].sum() < 20
-    # the upper-arm cylinder stands above the pressure bars (which share a lighter blue)
-    assert mask[: int(0.45 * clip["height"])].sum() > 300, "no air-cylinder blue above the base"
     shaded = rgb.copy()
     shaded[mask] = (255, 0, 255)
     from PIL import Image
 
     Image.fromarray(shaded.astype(np.uint8)).save(shots / "2_arm_pixels.png")
     shutil.copy(shots / "2_arm_pixels.png", SHOTS_COPY / "2_arm_pixels.png")
+    ys, xs = np.nonzero(mask)
+    w = clip["width"]
+    # the arm stands in the middle of the scene (the pressure bars, left of it, show a few shaded
+    # pixels of that blue): nothing of its colour at the very left edge
+    assert 0.3 * w < np.median(xs) < 0.9 * w, np.median(xs)
+    assert mask[:, : int(0.05 * w)].sum() < 20
+    # the upper-arm cylinder stands above the pressure bars (which share a lighter blue)
+    assert mask[: int(0.45 * clip["height"])].sum() > 300, "no air-cylinder blue above the base"
     # the control: with the WebGL canvas hidden, the same region has none of that colour
     style = page.add_style_tag(content="canvas { visibility: hidden !important; }")
     try:
@@ -420,7 +429,7 @@ def test_trajectory_mode_moves_the_arm(page, shots):
     page.locator("p", has_text="RMS tracking error, last 2 s").wait_for(timeout=10_000)
     assert _combobox_value(page, "Experiment") == "Five-pose trajectory"
     page.get_by_text("Joint tracking error [deg]").wait_for()
-    assert not page.get_by_text("Torque [N·m]: nonlinear (17) vs proportional, same reference").is_visible()
+    assert not page.get_by_text("Torque [N·m]: nonlinear (17) vs proportional").is_visible()
     clip = _scene_clip(page)
     first = _dark_blue(_rgb(page, clip))
     page.wait_for_timeout(1000)
@@ -448,9 +457,8 @@ def test_press_50n_preset_switches_to_the_hybrid_mode(page, shots):
         return float(m.group(1)) if m else None
 
     # the 1 s ramp to 50 N, then the force loop holds it on the table
+    _wait_until(page, lambda: "command 50 N" in numbers.inner_text(), 30.0, "the end of the 1 s ramp")
     _wait_until(page, lambda: (f := sensor()) is not None and 35.0 < f < 65.0, 15.0, "a sensed force near 50 N")
-    text = numbers.inner_text()
-    assert "command 50 N" in text, text
     _save(page, shots, "6_hybrid_50N.png")
 
 
@@ -458,7 +466,10 @@ def test_hybrid_mode_plots_are_readable(page, shots):
     if _combobox_value(page, "Experiment") != "Hybrid force circle":
         _choose(page, "Preset", "Press 50 N")
         page.locator("p", has_text="Normal force:").wait_for(timeout=10_000)
-    page.wait_for_timeout(1000)
+    # a preset restarts the run: the fixed 5 s window fills in 5 s
+    _wait_until(
+        page, lambda: _plots(page)["Normal force on the table [N]"]["x_data"][0] < -4.0, 60.0, "5 s of the run on the plot"
+    )
     plots = _plots(page)
     assert "Normal force on the table [N]" in plots, list(plots)
     bad_y, bad_x = _plot_problems(page)
@@ -487,3 +498,248 @@ def test_session_cap_turns_the_second_tab_away(browser, logs, shots):
 def test_server_log_has_no_traceback(server):
     """The loop catches a session's exception and prints it: none may have happened above."""
     assert "Traceback" not in server.log(), server.log()
+
+
+# --- a class works through the lessons ------------------------------------------------------
+# One tab follows lessons 1-7 in order (as a class does), then a fresh tab per lesson does the
+# same: the verdicts, the settings judged and the numbers read must agree. The student's own
+# tuning beyond the steps is in STUDENT (lesson 6 is a challenge: its steps only set the scene).
+
+from lab.lessons import discover_lessons  # noqa: E402
+
+LESSONS = {les.number: les for les in discover_lessons()}
+#: (lesson, step index) -> the student's own changes after applying that step, then a check
+STUDENT = {(6, 0): {K_LABEL: 120.0}, (6, 1): {"Slotine-Li Λ [1/s]": 16.0}}
+MYSTERY_SEEDS = (2, 3, 5)  #: lesson 5: friction on J1, a supply droop, heat transfer on J3 (lab.sim.mystery)
+_class: dict = {}
+
+
+def _click(page, name: str) -> None:
+    page.get_by_role("button", name=name, exact=True).first.click()
+
+
+def _feedback(page) -> str:
+    """The lesson panel's verdict line ("Done! ..." or "Not yet. ...")."""
+    loc = page.locator("p", has_text=re.compile(r"^(Done!|Not yet\.)"))
+    return loc.first.inner_text() if loc.count() else ""
+
+
+def _seats(server) -> list[dict]:
+    import json
+
+    with urllib.request.urlopen(server.teacher_url.replace("/teacher?", "/teacher/seats.json?"), timeout=10) as r:
+        return json.loads(r.read())
+
+
+def _teacher_post(server, what: str, **form) -> int:
+    from urllib.parse import parse_qs, urlencode, urlsplit
+
+    url = urlsplit(server.teacher_url)
+    token = parse_qs(url.query)["token"][0]
+    req = urllib.request.Request(
+        f"{url.scheme}://{url.netloc}/teacher/{what}", data=urlencode({"token": token, **form}).encode(), method="POST"
+    )
+    with urllib.request.urlopen(req, timeout=10) as r:
+        return r.status
+
+
+def _seat(server) -> dict:
+    """The one seat taken (a tab closed just before may take a moment to leave)."""
+    deadline = time.monotonic() + 15.0
+    while len(seats := _seats(server)) != 1:
+        assert time.monotonic() < deadline, f"{len(seats)} seats, expected one"
+        time.sleep(0.2)
+    return seats[0]
+
+
+def _sim_time(server) -> float:
+    return _seat(server)["sim_time_s"]
+
+
+def _check_until_done(page, timeout_s: float) -> str:
+    """Press "Check my objective" every few seconds until it says Done! (or the time is up)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        _click(page, "Check my objective")
+        page.wait_for_timeout(500)
+        text = _wait_until(page, lambda: _feedback(page), 5.0, "the verdict")
+        if text.startswith("Done!") or time.monotonic() > deadline:
+            return text
+        page.wait_for_timeout(2000)
+
+
+def _diagnose_mystery(page, server, shots: Path | None) -> str:
+    number = 5
+    """Lesson 5 as a student does it: 10 s of the trajectory and 10 s of the torque sine recorded,
+    diagnosed against the bench plant; returns the verdict line."""
+    les = LESSONS[5]
+    for k in range(2):
+        if k:
+            _click(page, "Next")
+        _click(page, "Apply this step")
+        page.locator("p", has_text=f"Step {k + 1} of lesson {number} applied").wait_for()  # the run restarted for this step
+        _wait_until(page, lambda: _sim_time(server) > 10.5, 120.0, "10 s of the run")
+        page.get_by_role("tab", name="Diagnose").click()
+        _click(page, "Add this session's recording")
+        page.get_by_role("tab", name="Lab").click()
+    _click(page, "Next")
+    page.get_by_text(f"Step 3 of {len(les.steps)}.").wait_for()
+    page.get_by_role("tab", name="Diagnose").click()
+    _click(page, "Diagnose")
+    verdict = page.locator("h3", has_text="Verdict:")
+    verdict.wait_for(timeout=240_000)
+    if shots is not None:
+        page.wait_for_timeout(1500)
+        _save(page, shots, "c5_diagnosis.png")
+    return verdict.inner_text()
+
+
+def _follow(page, server, number: int, shots: Path | None = None, seed: int | None = None) -> dict:
+    """Open lesson ``number``, apply each step (and the student's tuning), check the objective."""
+    les = LESSONS[number]
+    _choose(page, "Lesson", f"{les.number}. {les.title}")
+    page.get_by_text(f"Lesson {les.number}: {les.title}.").wait_for()
+    start = dict(_seat(server)["settings"])
+    out = {"start": start, "checks": []}
+    if number == 5:
+        _teacher_post(server, "mystery", seed=str(seed))
+        out["verdict"] = _diagnose_mystery(page, server, shots)
+        page.get_by_role("tab", name="Lab").click()
+        out["checks"].append(_check_until_done(page, 5.0))
+    else:
+        for k in range(len(les.steps)):
+            if k:
+                _click(page, "Next")
+                page.get_by_text(f"Step {k + 1} of {len(les.steps)}.").wait_for()
+            _click(page, "Apply this step")
+            page.locator("p", has_text=f"Step {k + 1} of lesson {number} applied").wait_for()
+            for label, value in STUDENT.get((number, k), {}).items():
+                _set_slider(page, label, value)
+            if (number, k) in STUDENT and k < len(les.steps) - 1:
+                out["checks"].append(_check_until_done(page, 60.0))
+        out["checks"].append(_check_until_done(page, 60.0))
+    seat = _seat(server)
+    out["judged"] = seat["last_checks"][str(number)]["settings"]
+    if shots is not None:
+        _save(page, shots, f"c{number}_lesson.png")
+    return out
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(x) for x in re.findall(r"-?\d+(?:\.\d+)?", text)]
+
+
+def test_one_tab_works_through_every_lesson_in_order(browser, server, shots):
+    _close_shared_page()  # one seat only: the teacher's list then names this tab
+    context, page = _open(browser, server.url)
+    try:
+        assert [les for les in LESSONS] == list(range(1, 8))
+        results = {}
+        for number in LESSONS:
+            results[number] = _follow(page, server, number, shots, seed=MYSTERY_SEEDS[0])
+            assert all(c.startswith("Done!") for c in results[number]["checks"]), (number, results[number])
+        _class["one_tab"] = results
+        # every lesson started from its own settings, whatever the one before left
+        for number, r in results.items():
+            assert {k: r["start"][k] for k in LESSONS[number].start()} == LESSONS[number].start(), number
+        # "Reset" returns to the open lesson's (7's) baseline
+        _set_slider(page, "Normal force [N]", 100.0)
+        _click(page, "Reset")
+        _wait_until(page, lambda: _slider_value(page, "Normal force [N]") == 220.0, 5.0, "the lesson's 220 N back")
+        # the lab report: downloads, opens offline, holds every lesson's verdict and the runs' figures
+        _click(page, "Download lab report")
+        link = page.get_by_text("pneumatic-lab-report.html", exact=False).first  # viser's download notification
+        link.wait_for(timeout=60_000)
+        with page.expect_download() as dl:
+            link.click()
+        path = shots / "lab_report.html"
+        dl.value.save_as(path)
+        shutil.copy(path, SHOTS_COPY / "lab_report.html")
+        report = browser.new_context(viewport=VIEWPORT, offline=True).new_page()
+        report.goto(path.as_uri())
+        text = report.locator("body").inner_text()
+        for les in LESSONS.values():
+            assert f"{les.number}. {les.title}" in text
+        assert text.count("passed") >= 7 and "Verdict:" in text, text[:2000]
+        sizes = report.evaluate("() => Array.from(document.images).map(i => i.naturalWidth)")
+        assert len(sizes) >= 7 and min(sizes) > 100, sizes
+        report.screenshot(path=str(shots / "lab_report.png"), full_page=False)
+        shutil.copy(shots / "lab_report.png", SHOTS_COPY / "lab_report.png")
+        report.context.close()
+    finally:
+        context.close()
+
+
+@pytest.mark.parametrize("number", [1, 2, 3, 4, 6, 7])
+def test_a_fresh_tab_per_lesson_gives_the_same_results(browser, server, number):
+    one_tab = _class.get("one_tab")
+    if one_tab is None:
+        pytest.skip("needs the one-tab run above")
+    context, page = _open(browser, server.url)
+    try:
+        fresh = _follow(page, server, number)
+    finally:
+        context.close()
+    mine = one_tab[number]
+    assert fresh["start"] == mine["start"]
+    assert fresh["judged"] == mine["judged"]  # the same settings judged
+    assert [c.split()[0] for c in fresh["checks"]] == [c.split()[0] for c in mine["checks"]]
+    for a, b in zip(fresh["checks"], mine["checks"], strict=True):
+        na, nb = _numbers(a), _numbers(b)
+        assert len(na) == len(nb), (a, b)
+        # the running numbers depend on the instant of the check: close, not equal
+        assert all(abs(x - y) <= 0.35 * max(abs(x), abs(y)) + 0.5 for x, y in zip(na, nb, strict=True)), (a, b)
+
+
+def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server, shots):
+    from lab.sim.mystery import draw_mystery
+
+    verdicts = {}
+    one_tab = _class.get("one_tab")
+    if one_tab is not None:
+        verdicts[MYSTERY_SEEDS[0]] = one_tab[5]["verdict"]
+    for seed in MYSTERY_SEEDS:
+        if seed in verdicts:
+            continue
+        context, page = _open(browser, server.url)
+        try:
+            r = _follow(page, server, 5, seed=seed)
+        finally:
+            context.close()
+        assert r["checks"][-1].startswith("Done!"), r
+        verdicts[seed] = r["verdict"]
+    for seed, verdict in verdicts.items():
+        assert f"Verdict: {draw_mystery(seed).effect}" in verdict, (seed, draw_mystery(seed).spec, verdict)
+
+
+def test_teacher_page_lists_the_seats_and_refuses_a_wrong_token(browser, server, shots):
+    ctx1, page1 = _open(browser, server.url)
+    ctx2, page2 = _open(browser, server.url)
+    teacher = browser.new_context(viewport=VIEWPORT).new_page()
+    try:
+        response = teacher.goto(server.teacher_url)
+        assert response.status == 200
+        rows = teacher.locator("#seats tr")
+        assert rows.count() == 3, teacher.content()  # the header and two seats
+        assert teacher.locator("#seats").inner_text().count("free lab") == 2
+        teacher.locator("input[name=message]").fill("Five minutes left: download your lab report")
+        with teacher.expect_navigation():
+            teacher.get_by_role("button", name="Send to all seats").click()
+        assert teacher.url == server.teacher_url, teacher.url  # back on the list after the POST
+        for page in (page1, page2):
+            page.locator("p", has_text="From the teacher: Five minutes left").wait_for(timeout=60_000)
+        _save(page2, shots, "c_teacher_notice.png")
+        teacher.goto(server.teacher_url)
+        teacher.screenshot(path=str(shots / "c_teacher.png"))
+        shutil.copy(shots / "c_teacher.png", SHOTS_COPY / "c_teacher.png")
+        wrong = teacher.goto(server.teacher_url[:-4] + "abcd")
+        assert wrong.status == 403 and "Wrong or missing teacher token" in teacher.content()
+        assert teacher.goto(server.teacher_url.split("?")[0]).status == 403
+        # the students' page never carries the token
+        token = server.teacher_url.split("token=")[1]
+        assert token not in page1.content()
+    finally:
+        teacher.context.close()
+        ctx1.close()
+        ctx2.close()
+    assert "UserWarning" not in server.log()  # closed tabs leave nothing in the teacher's terminal

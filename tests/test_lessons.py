@@ -63,3 +63,61 @@ def test_challenge_counts_changes():
     engine.advance(1500)
     ok, feedback = les.objective.check(engine)
     assert ok and "1 change(s): k_tau_per_s" in feedback, feedback
+
+
+# --- a class goes through the lessons: each from its own baseline, its steps a path to its objective ---
+
+from dataclasses import asdict, fields  # noqa: E402
+
+from lab.dashboard.settings import PRESETS, SESSION_OWN, complete  # noqa: E402
+
+#: the student's own tuning after a lesson's steps (lesson 6 is a challenge: the steps set the scene)
+TUNING = {6: [{"k_tau_per_s": 120.0}, {"lambda_per_s": 16.0}]}
+SIM_S = {1: 4.0, 2: 4.0, 3: 9.0, 4: 4.0, 6: 9.0, 7: 4.0}
+
+
+def test_every_lesson_starts_from_complete_settings():
+    every = {f.name for f in fields(Settings)} - set(SESSION_OWN)
+    for les in discover_lessons():
+        start = les.start()
+        assert set(start) == every, les.number
+        assert Settings(**start) == Settings(**{**asdict(Settings()), **les.baseline}), les.number
+
+
+@pytest.mark.parametrize("number", sorted(SIM_S))
+def test_a_lessons_steps_lead_to_its_objective_whatever_came_before(number):
+    """Lesson ``number`` after a tab left every setting elsewhere: its baseline, then its steps
+    (and lesson 6's tuning), and the objective passes; no step undoes the objective."""
+    les = _lesson(number)
+    engine = Engine(Settings(mode="hybrid_force", p_supply_pa=4.0e5, friction=False, valve_dynamics=False, k_tau_per_s=5.0))
+    engine.update(**les.start())
+    engine.rebuild()
+    tuning = TUNING.get(number, [])
+    for k, step in enumerate(les.steps):
+        engine.update(**step.settings)
+        if k < len(tuning):
+            engine.update(**tuning[k])
+            engine.advance(int(SIM_S[number] * engine.rate_hz))
+            ok, feedback = les.objective.check(engine)
+            assert ok, (number, k, feedback)
+    engine.advance(int(SIM_S[number] * engine.rate_hz))
+    ok, feedback = les.objective.check(engine)
+    assert ok, (number, feedback)
+
+
+def test_lesson2_no_step_turns_the_realistic_valve_off():
+    les = _lesson(2)
+    for step in les.steps:
+        assert step.settings.get("valve_dynamics", True) and step.settings.get("current_limit", True)
+
+
+def test_presets_are_complete_so_order_does_not_matter():
+    every = {f.name for f in fields(Settings)} - set(SESSION_OWN)
+    for name, preset in PRESETS.items():
+        assert set(preset) == every, name
+    a, b = Engine(), Engine()
+    a.update(**PRESETS["Ideal valve, 5 Hz"])
+    a.update(**PRESETS["Fig. 4 at 5 Hz"])
+    b.update(**PRESETS["Fig. 4 at 5 Hz"])
+    assert a.settings == b.settings and a.settings.valve_dynamics and a.settings.current_limit
+    assert complete() == {k: v for k, v in asdict(Settings()).items() if k not in SESSION_OWN}

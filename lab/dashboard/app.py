@@ -11,6 +11,7 @@ import argparse
 import threading
 import time
 import traceback
+import warnings
 
 import numpy as np
 import viser
@@ -18,19 +19,28 @@ import viser.uplot as uplot
 import yourdfpy
 from viser.extras import ViserUrdf
 
-from lab.dashboard.diagnose_panel import DiagnosePanel
+from lab.dashboard.capacity import max_normal_force_n, torque_capacity_nm
+from lab.dashboard.diagnose_panel import DiagnosePanel, report_figures
 from lab.dashboard.engine import DISPLAY_SECONDS, Engine
+from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
+from lab.dashboard.lesson_panel import LessonPanel
 from lab.dashboard.render import PLOT_STRIDE, FrameClock, JointPoser, Pace, PressureBars, process_usage
-from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, Settings
+from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, REBUILD, Settings
+from lab.dashboard.teacher import Teacher
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 
 STEP_PERIOD_S = 0.005
 MAX_CATCH_UP_S = 0.3  #: a session that falls behind more than this skips ahead instead of racing
-FORCE_ARROW_M_PER_N = 0.002
-#: the force arrows' colours: command black, F/T sensor blue, estimate from pressures orange
-FORCE_COLOURS = np.array([[[0, 0, 0]] * 2, [[30, 100, 220]] * 2, [[240, 130, 20]] * 2], dtype=np.uint8)
+FORCE_ARROW_M_PER_N = 0.001  #: 10 cm of arrow per 100 N
+FORCE_ARROW_OFFSETS_M = (-0.03, 0.03, 0.06)  #: across the view from the tip: command, sensor, estimate
+FORCE_COLOURS = {"command": (0, 0, 0), "sensor": (30, 100, 220), "estimate": (240, 130, 20)}
+LIVE_PANEL_PX = 540  #: the left column: the lesson and the live plots
+CONTROLS_PANEL_PX = 450  #: the right column: the controls
+SINE_PERIODS_SHOWN = 3.0  #: the torque plot shows this many periods of the sine (at most the buffer)
+NO_PRESET = "(choose)"
+MAX_RUNS_KEPT = 12  #: the lab report keeps this many finished runs
 SUMMARY_EVERY_S = 30.0  #: the server prints a one-line summary this often
 MODE_LABELS = {
     "torque_sine": "Torque sine (arm held)",
@@ -63,6 +73,7 @@ class SessionView:
         self._build_scene(urdf)
         self._build_gui()
         self._on_mode_change()
+        self._after_change()
 
     # --- scene ----------------------------------------------------------------------------
 
@@ -74,38 +85,64 @@ class SessionView:
         self.trace = sc.add_spline_catmull_rom("/trace", points=np.zeros((2, 3)), color=(150, 60, 200), thickness=0.004)
         self._trace: list[np.ndarray] = []
         self.ref_marker = sc.add_icosphere("/reference", radius=0.012, color=(20, 160, 60))
-        self.forces = sc.add_line_segments("/forces", points=np.zeros((3, 2, 3)), colors=np.zeros((3, 2, 3)), thickness=0.006)
+        self.forces = sc.add_arrows(
+            "/forces",
+            points=np.array([[[0.0, 0.0, 0.1], [0.0, 0.0, 0.0]]] * 3),
+            colors=np.array(list(FORCE_COLOURS.values()), dtype=np.uint8),
+            shaft_radius=0.006,
+            head_radius=0.016,
+            head_length=0.035,
+            visible=False,
+        )
         self.poser = JointPoser(self.urdf, urdf)
         self.bars = PressureBars(sc)
-        self.client.camera.position = (1.25, -1.05, 0.85)
-        self.client.camera.look_at = (0.25, 0.0, 0.3)
+        self.client.camera.position = (1.3, -1.1, 0.8)  # the arm and the pressure bars in the middle column
+        self.client.camera.look_at = (0.15, 0.0, 0.2)
 
     # --- controls ---------------------------------------------------------------------------
 
     def _slider(self, label: str, field: str, step: float, scale: float = 1.0, hint: str | None = None):
+        """A slider of ``field`` shown in units of ``scale``; with ``scale`` != 1 it shows whole units
+        (the supply in kPa: 791 is the nominal 790.825, so the number box is not cut), clamped to the range."""
         lo, hi = RANGES[field]
+        whole = scale != 1.0
         handle = self.client.gui.add_slider(
             label,
-            min=lo / scale,
-            max=hi / scale,
+            min=round(lo / scale) if whole else lo,
+            max=round(hi / scale) if whole else hi,
             step=step,
-            initial_value=getattr(self.engine.settings, field) / scale,
+            initial_value=self._shown(getattr(self.engine.settings, field), scale),
             hint=hint,
         )
-        handle.on_update(lambda _: self.set(**{field: float(handle.value) * scale}))
+        handle.on_update(
+            lambda _: self._changed(**{field: min(max(float(handle.value) * scale, lo), hi) if whole else float(handle.value)})
+        )
         self.controls[field] = (handle, scale)
         return handle
 
+    @staticmethod
+    def _shown(value, scale: float | None):
+        return value if scale is None else (value if scale == 1.0 else round(value / scale))
+
     def _build_gui(self) -> None:
+        """Left: the lesson and the live plots, side by side with the arm; right: the controls."""
         gui = self.client.gui
         self.controls: dict[str, tuple] = {}
+        self.live = gui.add_panel()
+        with self.live.add_tab("Lesson and live plots"):
+            self.teacher_notice = gui.add_markdown("", visible=False)
+            self.lesson = LessonPanel(self, self.lessons_available)
+            self._build_plots()
+        self.live.dock_left()
+        self.live.set_width(LIVE_PANEL_PX)
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(CONTROLS_PANEL_PX)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Lab"):
             self._build_lab()
-        with tabs.add_tab("Diagnose"):
+        self.diagnose_tab = tabs.add_tab("Diagnose")
+        with self.diagnose_tab:
             self.diagnose = DiagnosePanel(self)
-        with tabs.add_tab("Lessons"):
-            self._build_lessons()
 
     def _build_lab(self) -> None:
         gui = self.client.gui
@@ -113,47 +150,57 @@ class SessionView:
         gui.add_markdown(
             "**pneumatic-lab** · Bobrow & McDonell's pneumatic 3R arm · bars by the base: chamber pressures (A blue, B red)"
         )
-        self._build_plots()
+        self.capacity_notice = gui.add_markdown("", visible=False)
         with gui.add_folder("Experiment"):
             self.mode = gui.add_dropdown("Experiment", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS[s.mode])
-            self.mode.on_update(lambda _: self.set(mode=LABEL_MODES[self.mode.value]))
+            self.mode.on_update(lambda _: self._changed(mode=LABEL_MODES[self.mode.value]))
             self.outer = gui.add_dropdown("Outer loop", OUTER, initial_value=s.outer)
-            self.outer.on_update(lambda _: self.set(outer=self.outer.value))
+            self.outer.on_update(lambda _: self._changed(outer=self.outer.value))
             self.joint = gui.add_dropdown("Sine joint", ("1", "2", "3"), initial_value=str(s.joint))
-            self.joint.on_update(lambda _: self.set(joint=int(self.joint.value)))
-            self.preset = gui.add_dropdown("Preset", ("(choose)", *PRESETS), initial_value="(choose)")
+            self.joint.on_update(lambda _: self._changed(joint=int(self.joint.value)))
+            self.preset = gui.add_dropdown(
+                "Preset", (NO_PRESET, *PRESETS), initial_value=NO_PRESET, hint="complete settings; the run restarts"
+            )
             self.preset.on_update(lambda _: self.apply_preset(self.preset.value))
         with gui.add_folder("Gains"):
             self._slider("Torque gain K [1/s]", "k_tau_per_s", 1.0, hint="nonlinear law (17)")
             self._slider("Proportional K_P [mA/N·m]", "kp_ma_per_nm", 0.05, hint="i = K_P (tau_d - tau)")
             self._slider("Computed torque ω [rad/s]", "omega_rad_s", 0.5, hint="K_p = ω², K_v = 2ω")
             self._slider("Slotine-Li Λ [1/s]", "lambda_per_s", 0.5)
-        with gui.add_folder("Reference"):
+        with gui.add_folder("Reference") as self.reference_folder:
             self._slider("Sine frequency [Hz]", "frequency_hz", 0.1)
             self._slider("Sine amplitude [N·m]", "amplitude_nm", 0.5)
             self._slider("Normal force [N]", "force_n", 5.0)
         with gui.add_folder("Plant"):
-            self._slider("Supply [kPa abs]", "p_supply_pa", 5.0, scale=1e3)
+            self._slider("Supply [kPa abs]", "p_supply_pa", 1.0, scale=1e3, hint="791 kPa abs is the nominal 100 psig")
             for field, label in (
                 ("valve_dynamics", "Valve dynamics (40 Hz)"),
                 ("current_limit", "±10 mA limit"),
                 ("friction", "Seal friction"),
             ):
                 box = gui.add_checkbox(label, getattr(s, field))
-                box.on_update(lambda _, f=field, b=box: self.set(**{f: bool(b.value)}))
+                box.on_update(lambda _, f=field, b=box: self._changed(**{f: bool(b.value)}))
                 self.controls[field] = (box, None)
         with gui.add_folder("Run"):
             self.pause = gui.add_button("Pause")
             self.pause.on_click(lambda _: self.toggle_pause())
-            gui.add_button("Reset").on_click(lambda _: self.reset())
+            gui.add_button("Reset", hint="back to the lesson's starting settings (the lab's defaults outside a lesson)").on_click(
+                lambda _: self.reset()
+            )
             self._slider("Speed [× real time]", "speed", 0.1)
             self.record_s = gui.add_slider("Record last [s]", min=1.0, max=20.0, step=1.0, initial_value=10.0)
             gui.add_button("Record (download run zip)").on_click(lambda ev: self.record(ev.client))
+            gui.add_button("Download lab report", hint="one HTML file to hand in").on_click(
+                lambda ev: self.download_report(ev.client)
+            )
 
     def _build_plots(self) -> None:
         gui = self.client.gui
         self.numbers = gui.add_markdown("")
+        self.plot_hint = gui.add_markdown("")
         x = np.zeros(2)
+        # a y axis wide enough for "-0.005" and "-150": uPlot's default 50 px clips the minus sign
+        axes = (uplot.Axis(), uplot.Axis(size=64))
         self.plot_torque = gui.add_uplot(
             (x, x, x, x, x, x),
             (
@@ -164,22 +211,9 @@ class SessionView:
                 _series("error nonlinear", "#6baed6", 1.0),
                 _series("error proportional", "#fc9272", 1.0),
             ),
-            title="Torque [N·m]: nonlinear (17) vs proportional, same reference",
-            aspect=1.6,
-            scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
-        )
-        self.plot_pressure = gui.add_uplot(
-            (x,) * 7,
-            (
-                _series("t − now [s]", "black"),
-                *(
-                    _series(f"P{c}{j} [kPa]", col)
-                    for j, (ca, cb) in zip((1, 2, 3), (("#08519c", "#a50f15"), ("#3182bd", "#de2d26"), ("#6baed6", "#fb6a4a")))
-                    for c, col in (("a", ca), ("b", cb))
-                ),
-            ),
-            title="Chamber pressures [kPa abs]",
-            aspect=1.6,
+            title="Torque [N·m]: nonlinear (17) vs proportional",
+            aspect=2.0,
+            axes=axes,
             scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
         self.plot_track = gui.add_uplot(
@@ -191,7 +225,8 @@ class SessionView:
                 _series("joint 3", "#2ca02c"),
             ),
             title="Joint tracking error [deg]",
-            aspect=1.6,
+            aspect=2.0,
+            axes=axes,
             scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
         self.plot_force = gui.add_uplot(
@@ -203,59 +238,30 @@ class SessionView:
                 _series("estimate", "#ff7f0e"),
             ),
             title="Normal force on the table [N]",
-            aspect=1.6,
+            aspect=2.0,
+            axes=axes,
             scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
         )
-
-    def _build_lessons(self) -> None:
-        gui = self.client.gui
-        self.lessons = self.lessons_available
-        if not self.lessons:
-            gui.add_markdown("No lessons found in `lessons/`.")
-            return
-        names = tuple(f"{les.number}. {les.title}" for les in self.lessons)
-        self.lesson_pick = gui.add_dropdown("Lesson", names, initial_value=names[0])
-        self.lesson_page = gui.add_markdown("")
-        self.step_text = gui.add_markdown("")
-        row = gui.add_button_group("Step", ("◀ Previous", "Apply this step", "Next ▶"))
-        row.on_click(lambda ev: self._lesson_button(ev.target.value))
-        check = gui.add_button("Check my objective", color="green")
-        check.on_click(lambda _: self.check_objective())
-        self.lesson_feedback = gui.add_markdown("")
-        self.lesson_pick.on_update(lambda _: self._show_lesson(names.index(self.lesson_pick.value), 0))
-        self._show_lesson(0, 0)
-
-    def _show_lesson(self, index: int, step: int) -> None:
-        self.lesson_index, self.step_index = index, step
-        lesson = self.lessons[index]
-        self.lesson_page.content = lesson.markdown()
-        st = lesson.steps[step]
-        sets = ", ".join(f"{k} = {v}" for k, v in st.settings.items()) or "nothing"
-        self.step_text.content = f"**Step {step + 1} of {len(lesson.steps)}.** {st.text}\n\n*Applying it sets: {sets}.*"
-        self.lesson_feedback.content = ""
-
-    def _lesson_button(self, which: str) -> None:
-        lesson = self.lessons[self.lesson_index]
-        if which.startswith("◀"):
-            self._show_lesson(self.lesson_index, max(0, self.step_index - 1))
-        elif which.startswith("Next"):
-            self._show_lesson(self.lesson_index, min(len(lesson.steps) - 1, self.step_index + 1))
-        else:
-            settings = lesson.steps[self.step_index].settings
-            if settings:
-                self.set(**settings)
-                self._sync_controls()
-
-    def check_objective(self) -> tuple[bool, str]:
-        """Run the current lesson's objective on this session; show and return the verdict."""
-        lesson = self.lessons[self.lesson_index]
-        with self.lock:
-            ok, feedback = lesson.objective.check(self.engine)
-        self.lesson_feedback.content = f"**{'Done!' if ok else 'Not yet.'}** {feedback}"
-        self.client.add_notification(
-            "Objective reached" if ok else "Not yet", feedback, color="green" if ok else "yellow", auto_close_seconds=8.0
+        self.force_legend = gui.add_markdown(
+            "**Arrows at the tool tip** (side by side), the force on the table: black the command, blue the F/T "
+            "sensor, orange the estimate from pressures; **10 cm of arrow = 100 N**."
         )
-        return ok, feedback
+        # the mode's own plot first (right under the numbers), the chamber pressures under it
+        self.plot_pressure = gui.add_uplot(
+            (x,) * 7,
+            (
+                _series("t − now [s]", "black"),
+                *(
+                    _series(f"P{c}{j} [kPa]", col)
+                    for j, (ca, cb) in zip((1, 2, 3), (("#08519c", "#a50f15"), ("#3182bd", "#de2d26"), ("#6baed6", "#fb6a4a")))
+                    for c, col in (("a", ca), ("b", cb))
+                ),
+            ),
+            title="Chamber pressures [kPa abs]",
+            aspect=2.0,
+            axes=axes,
+            scales={"x": uplot.Scale(time=False, auto=False, range=(-DISPLAY_SECONDS, 0.0))},
+        )
 
     # --- actions ----------------------------------------------------------------------------
 
@@ -273,16 +279,98 @@ class SessionView:
         if mode_changed or "mode" in changes:
             self._on_mode_change()
 
+    def _changed(self, **changes) -> None:
+        """A control moved: apply it, then tell what no longer holds (the preset shown, the capacity)."""
+        if any(k in REBUILD and getattr(self.engine.settings, k) != v for k, v in changes.items()):
+            self._keep_run()
+        self.set(**changes)
+        self._after_change()
+
+    def _keep_run(self) -> None:
+        """Keep the run about to be replaced for the lab report."""
+        with self.lock:
+            run = snapshot(self.engine)
+        if run is not None and run.sim_time_s >= 1.0:
+            self.runs = (self.__dict__.get("runs", []) + [run])[-MAX_RUNS_KEPT:]
+
+    def _after_change(self) -> None:
+        s = self.engine.settings
+        shown = PRESETS.get(self.preset.value)
+        if shown is not None and any(getattr(s, k) != v for k, v in shown.items()):
+            self.preset.value = NO_PRESET  # the box never names a preset the settings left
+        self._show_capacity()
+        self._show_window()
+
+    def apply(self, settings: dict) -> None:
+        """Settings from a lesson step, shown on the controls."""
+        self.set(**settings)
+        self._sync_controls()
+        self._after_change()
+
+    def restart(self, settings: dict, **own) -> None:
+        """Complete settings (plus any of the session's own, e.g. the mystery), the run from its start."""
+        self._keep_run()
+        self.set(**settings, **own)
+        with self.lock:
+            self.engine.rebuild()
+            self._credit = 0.0
+        self._trace = []
+        self._sync_controls()
+        self._after_change()
+
     def apply_preset(self, name: str) -> None:
+        """A preset is complete settings; picking one (again) re-applies it and restarts the run."""
         if name in PRESETS:
-            self.set(**PRESETS[name])
-            self._sync_controls()
+            self.restart(PRESETS[name])
+            self.preset.value = name
+
+    def _show_capacity(self) -> None:
+        """A notice when the command asks more than the plant can give at this supply."""
+        s = self.engine.settings
+        text = ""
+        if s.mode == "hybrid_force":
+            f_max = self._force_capacity(s.p_supply_pa)
+            if s.force_n > f_max:
+                text = (
+                    f"⚠ **{s.force_n:.0f} N is more than the arm can press at {s.p_supply_pa / 1e3:.0f} kPa:** about "
+                    f"{f_max:.0f} N at the far side of the circle, where the shoulder runs out of torque. Expect less."
+                )
+        elif s.mode == "torque_sine":
+            cap = torque_capacity_nm(self.engine.params, s.p_supply_pa)[s.joint - 1]
+            if s.amplitude_nm > cap:
+                text = (
+                    f"⚠ **{s.amplitude_nm:.1f} N·m is more than joint {s.joint} can give at {s.p_supply_pa / 1e3:.0f} kPa** "
+                    f"(r A (P_s − P_atm) = {cap:.1f} N·m): the peaks will be cut."
+                )
+        self.capacity_notice.content = text
+        self.capacity_notice.visible = bool(text)
+
+    def _force_capacity(self, p_supply_pa: float) -> float:
+        cache = self.__dict__.setdefault("_force_caps", {})
+        if p_supply_pa not in cache:
+            cache[p_supply_pa] = max_normal_force_n(self.engine.arm, self.engine.params, p_supply_pa)
+        return cache[p_supply_pa]
+
+    def _show_window(self) -> None:
+        """The torque plot shows a few periods of the sine (the pressures follow it); the others the buffer."""
+        s = self.engine.settings
+        window = DISPLAY_SECONDS
+        if s.mode == "torque_sine":
+            window = min(DISPLAY_SECONDS, SINE_PERIODS_SHOWN / s.frequency_hz)
+        if getattr(self, "_window_s", None) != window:
+            self._window_s = window
+            for plot in (self.plot_torque, self.plot_pressure):
+                plot.scales = {"x": uplot.Scale(time=False, auto=False, range=(-window, 0.0))}
+        self.plot_hint.content = (
+            f"*Last {window:.2g} s ({window * s.frequency_hz:.0f} periods)*"
+            if s.mode == "torque_sine"
+            else f"*Last {window:.0f} s*"
+        ) + " · drag across a plot to zoom in, double-click it to zoom out."
 
     def _sync_controls(self) -> None:
         s = self.engine.settings
         for field, (handle, scale) in self.controls.items():
-            v = getattr(s, field)
-            handle.value = v if scale is None else v / scale
+            handle.value = self._shown(getattr(s, field), scale)
         self.mode.value = MODE_LABELS[s.mode]
         self.outer.value, self.joint.value = s.outer, str(s.joint)
 
@@ -291,10 +379,46 @@ class SessionView:
         self.pause.label = "Resume" if self.paused else "Pause"
 
     def reset(self) -> None:
+        """Back to the lesson's starting settings (the lab's defaults outside a lesson), run restarted."""
+        self.restart(self.lesson.baseline())
+
+    def check_objective(self) -> tuple[bool, str]:
+        return self.lesson.check()
+
+    def report_html(self) -> str:
+        """This session's lab report (settings, runs, lessons, diagnosis) as one offline HTML page."""
+        from dataclasses import asdict
+
         with self.lock:
-            self.engine.rebuild()
-            self._credit = 0.0
-        self._trace = []
+            now = snapshot(self.engine)
+            settings = asdict(self.engine.settings)
+            diagnosis = self.engine.last_diagnosis
+        runs: list[RunSnapshot] = self.__dict__.get("runs", []) + ([now] if now is not None else [])
+        report = self.diagnose.folder / "out" / "report.html"
+        figures = report_figures(report.read_text())[:3] if diagnosis is not None and report.exists() else []
+        return report_html(settings, runs, self.lessons_available, self.lesson.results, diagnosis, figures)
+
+    def start_mystery(self, seed: int) -> None:
+        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one)."""
+        self._changed(mystery_seed=seed)
+        self.diagnose.mystery_text.content = "*The teacher started a mystery plant: record, diagnose, then reveal.*"
+
+    def known_effects(self) -> list[str]:
+        """What the student's baseline model already has (the bench plant as set): the diagnosis
+        looks for what is left beyond it."""
+        s = self.engine.settings
+        known = ["valve_dynamics"] if s.valve_dynamics else []
+        known += ["friction"] if s.friction else []
+        return known + (["driver_limit:current_limit_ma=10"] if s.current_limit else [])
+
+    def notice(self, text: str) -> None:
+        """A notice from the teacher: a notification, and kept above the lesson."""
+        self.teacher_notice.content = f"**From the teacher:** {text}"
+        self.teacher_notice.visible = True
+        self.client.add_notification("From the teacher", text, color="violet", auto_close_seconds=20.0)
+
+    def download_report(self, client: viser.ClientHandle | None) -> None:
+        (client or self.client).send_file_download("pneumatic-lab-report.html", self.report_html().encode())
 
     def recording_zip(self) -> bytes:
         """The last "Record last [s]" seconds of every simulation, as runs in a zip."""
@@ -314,7 +438,8 @@ class SessionView:
         self._trace = []
         self.plot_torque.visible = mode == "torque_sine"
         self.plot_track.visible = mode in ("trajectory", "hold")
-        self.plot_force.visible = mode == "hybrid_force"
+        self.plot_force.visible = self.force_legend.visible = mode == "hybrid_force"
+        self.reference_folder.visible = mode in ("torque_sine", "hybrid_force")
         self.table.visible = mode == "hybrid_force"
         self.joint.visible = mode == "torque_sine"
         self.outer.visible = mode in ("trajectory", "hold")
@@ -323,6 +448,21 @@ class SessionView:
         self.controls["force_n"][0].visible = mode == "hybrid_force"
         self.controls["omega_rad_s"][0].visible = mode in ("trajectory", "hold")
         self.controls["lambda_per_s"][0].visible = mode in ("trajectory", "hold")
+
+    def _draw_forces(self, tip_m: np.ndarray, forces: dict) -> None:
+        """Each force on the table as an arrow pushing down, its head level with the tool tip, side
+        by side across the view (left of the tool the command, right the sensor and the estimate) so
+        neither the tool nor each other hides them; the legend by the force plot gives the scale."""
+        if forces:
+            view = np.asarray(self.client.camera.position) - tip_m
+            across = np.cross(view, (0.0, 0.0, 1.0))
+            across = across / max(float(np.linalg.norm(across)), 1e-9)
+            arrows = []
+            for offset_m, name in zip(FORCE_ARROW_OFFSETS_M, FORCE_COLOURS, strict=True):
+                head = tip_m + offset_m * across
+                arrows.append([head - FORCE_ARROW_M_PER_N * forces[name], head])
+            self.forces.points = np.array(arrows)
+        self.forces.visible = bool(forces)
 
     # --- the loop's side ----------------------------------------------------------------------
 
@@ -385,13 +525,7 @@ class SessionView:
                 if len(self._trace) >= 2:
                     self.trace.points = np.array(self._trace)
                 self.ref_marker.position = tuple(float(v) for v in tip_ref)
-            self.forces.visible = bool(forces)
-            if forces:
-                # each force on the table drawn as a segment ending at the tip, from above: it pushes down
-                self.forces.points = np.array(
-                    [[tip_now - FORCE_ARROW_M_PER_N * forces[k], tip_now] for k in ("command", "sensor", "estimate")]
-                )
-                self.forces.colors = FORCE_COLOURS
+            self._draw_forces(tip_now, forces)
             if plots:
                 self.plot_pressure.data = pressure
                 mode_plot[0].data = mode_plot[1]
@@ -410,7 +544,7 @@ class SessionView:
             tn = ra * (col[f"pa{j}"] - col[f"pb{j}"])[-n:]
             tp = ra * (other[-n:, ch.index[f"pa{j}"]] - other[-n:, ch.index[f"pb{j}"]])
             rows = [
-                f"| {name} | {rms:.2f} | {peak:.2f} | {100 * peak / max(e.settings.amplitude_nm, 1e-9):.0f} % |"
+                f"| {name} | {rms:.2f} | {peak:.2f} | {_percent(peak, e.settings.amplitude_nm)} |"
                 for name, (rms, peak) in e.torque_errors().items()
             ]
             text = "| torque law | RMS error [N·m] | peak [N·m] | peak / amplitude |\n|---|---|---|---|\n" + "\n".join(rows)
@@ -433,10 +567,17 @@ class SessionView:
         return text, (self.plot_force, force)
 
 
+def _percent(value: float, of: float) -> str:
+    """``value`` as a percentage of ``of``, or a dash when ``of`` is (about) zero."""
+    return f"{100 * value / of:.0f} %" if of > 1e-6 else "– (amplitude 0)"
+
+
 class LabServer:
     """The viser server, its sessions and the loop that steps them."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = 12) -> None:
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = 12, teacher_port: int | None = None
+    ) -> None:
         self.max_sessions = max_sessions
         self.server = viser.ViserServer(host=host, port=port, label="pneumatic-lab", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
@@ -450,6 +591,15 @@ class LabServer:
         self.server.on_client_disconnect(self._disconnect)
         self.thread = threading.Thread(target=self._loop, name="lab-sim", daemon=True)
         self.thread.start()
+        self.teacher = Teacher(self, host, teacher_port) if teacher_port is not None else None
+        # a tab closed while the loop was drawing it: viser warns of the frame it cannot deliver,
+        # once per closed tab, in the teacher's terminal; nothing is lost, so say nothing
+        warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
+
+    def seats(self) -> list[tuple[int, SessionView]]:
+        """(client id, session) of every seat taken."""
+        with self._lock:
+            return list(self.sessions.items())
 
     def _connect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -526,6 +676,8 @@ class LabServer:
         return wall, cpu, rss_mb
 
     def stop(self) -> None:
+        if self.teacher is not None:
+            self.teacher.stop()
         self._running = False
         self.thread.join(timeout=2.0)
         self.server.stop()
@@ -541,6 +693,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--summary-every", type=float, default=SUMMARY_EVERY_S, metavar="S", help="a load summary line every S s (default 30)"
     )
+    ap.add_argument("--teacher-port", type=int, default=None, help="port of the teacher's page (default: the port + 1)")
     args = ap.parse_args(argv)
     if not 1 <= args.port <= 65535:
         ap.error(f"--port {args.port}: must be 1..65535")
@@ -548,10 +701,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--max-sessions {args.max_sessions}: must be at least 1")
     if not args.summary_every > 0:
         ap.error(f"--summary-every {args.summary_every}: must be positive")
-    lab = LabServer(args.host, args.port, args.max_sessions)
+    teacher_port = args.port + 1 if args.teacher_port is None else args.teacher_port
+    if not 0 <= teacher_port <= 65535 or teacher_port == args.port:
+        ap.error(f"--teacher-port {teacher_port}: must be 0..65535 and not the dashboard's port")
+    lab = LabServer(args.host, args.port, args.max_sessions, teacher_port)
     lab.summary_every_s = args.summary_every
     shown = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
     print(f"pneumatic-lab dashboard at http://{shown}:{args.port} (bound to {args.host}); Ctrl-C stops it", flush=True)
+    print(f"teacher's page (keep this link to yourself): {lab.teacher.url(shown)}", flush=True)
     try:
         while True:
             time.sleep(1.0)

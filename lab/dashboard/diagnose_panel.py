@@ -6,6 +6,7 @@ lesson-style mystery plant: the server draws a hidden effect, the student finds 
 from __future__ import annotations
 
 import base64
+import html
 import io
 import random
 import re
@@ -136,7 +137,12 @@ class DiagnosePanel:
 
         out = self.folder / "out"
         try:
-            result = diagnose(runs, out_dir=out, progress=lambda msg: setattr(self.progress, "content", f"*{msg}*"))
+            result = diagnose(
+                runs,
+                out_dir=out,
+                progress=lambda msg: setattr(self.progress, "content", f"*{msg}*"),
+                known=self.view.known_effects(),  # against the plant the student knows, not the paper's ideal
+            )
         except (LabError, ValueError) as e:
             self.progress.content = ""
             self._refuse(str(e).splitlines()[0])
@@ -152,36 +158,53 @@ class DiagnosePanel:
             self.go.disabled = False
 
     def show(self, result: dict, out: Path) -> None:
+        """The verdict, the baseline it is against, the candidates' table and the key plots with
+        their full captions, all in this tab (full width); the report downloads too."""
         v = result["verdict"]
         where = result.get("where", {})
-        rows = "\n".join(
-            f"| {c['effect']} | {', '.join(map(str, c['joints'])) or '-'} | {c['gap_before']:.3f} | {c['gap_after']:.3f} | "
-            f"{c['shrink']:.2f} | {'yes' if c['significant'] else 'no'} |"
-            for c in result.get("candidates", [])
-        )
+        nominal = result.get("nominal") or {}
+        known = ", ".join(k.get("spec", k.get("effect", "?")) for k in nominal.get("known", [])) or "none"
         joints = ", ".join(map(str, v["joints"])) or "-"
         self.result.content = (
             f"### Verdict: **{v['effect']}** (joints {joints}, shrink {v.get('shrink', 0.0):.2f})\n\n"
-            f"**Where:** {where.get('subsystem', '-')}, joints {where.get('joints', [])}, band {where.get('band_hz', '-')} Hz, "
+            + (
+                f"**Compared against:** {nominal.get('model', 'the nominal model')}; known effects: {known}.\n\n"
+                if nominal
+                else ""
+            )
+            + f"**Where:** {where.get('subsystem', '-')}, joints {where.get('joints', [])}, band {where.get('band_hz', '-')} Hz, "
             f"{where.get('condition', '')}\n\n**Gap** ({result['gap']['metric']}): {result['gap']['total']:.3f} · "
-            f"validation: {result['validation']}\n\n"
-            "| effect | joints | gap before | gap after | shrink | significant |\n|---|---|---|---|---|---|\n" + rows
+            f"validation: {result['validation']}"
+        )
+        rows = "".join(
+            f"<tr><td>{html.escape(str(c['effect']))}</td><td>{', '.join(map(str, c['joints'])) or '-'}</td>"
+            f"<td>{c['gap_before']:.3f}</td><td>{c['gap_after']:.3f}</td><td>{c['shrink']:.2f}</td>"
+            f"<td>{'yes' if c['significant'] else 'no'}</td></tr>"
+            for c in result.get("candidates", [])
+        )
+        table = (
+            '<table style="width:100%;border-collapse:collapse;font-size:0.85em" cellpadding="3">'
+            '<tr style="text-align:left;border-bottom:1px solid #999"><th>effect</th><th>joints</th><th>gap before</th>'
+            f"<th>gap after</th><th>shrink</th><th>significant</th></tr>{rows}</table>"
         )
         for img in self.images:
             img.remove()
         self.images = []
+        gui = self.view.client.gui
+        order = self.result.order
         report = out / "report.html"
-        if not report.exists():
-            return
-        from matplotlib.image import imread
+        figures = report_figures(report.read_text()) if report.exists() else []
+        with self.view.diagnose_tab:  # called from the worker thread: name the tab, or it lands below the tabs
+            self.images.append(gui.add_html(table, order=order + 0.001))
+            from matplotlib.image import imread
 
-        html = report.read_text()
-        for png, caption in report_figures(html)[:3]:
-            rgba = imread(io.BytesIO(png), format="png")
-            self.images.append(
-                self.view.client.gui.add_image((np.asarray(rgba)[..., :3] * 255).astype(np.uint8), label=caption[:80])
-            )
-        self.view.client.send_file_download("diagnosis_report.html", html.encode())
+            for k, (png, caption) in enumerate(figures[:3], start=1):
+                rgba = imread(io.BytesIO(png), format="png")
+                image = (np.asarray(rgba)[..., :3] * 255).astype(np.uint8)
+                self.images.append(gui.add_image(image, order=order + 0.001 * (2 * k)))
+                self.images.append(gui.add_markdown(f"*Figure {k}. {caption}*", order=order + 0.001 * (2 * k + 1)))
+        if report.exists():
+            self.view.client.send_file_download("diagnosis_report.html", report.read_text().encode())
 
     # --- mystery ------------------------------------------------------------------------------
 

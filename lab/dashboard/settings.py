@@ -56,28 +56,6 @@ INTEGER_SETTINGS = ("joint", "seed", "mystery_seed")
 #: Settings that rebuild the plants when they change (the rest apply live).
 REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed", "mystery_seed")
 
-PRESETS = {
-    "Fig. 4 at 1 Hz": {
-        "mode": "torque_sine",
-        "frequency_hz": 1.0,
-        "amplitude_nm": 10.0,
-        "k_tau_per_s": 40.0,
-        "kp_ma_per_nm": 1.5,
-    },
-    "Fig. 4 at 5 Hz": {
-        "mode": "torque_sine",
-        "frequency_hz": 5.0,
-        "amplitude_nm": 10.0,
-        "k_tau_per_s": 40.0,
-        "kp_ma_per_nm": 1.5,
-    },
-    "Ideal valve, 5 Hz": {"mode": "torque_sine", "frequency_hz": 5.0, "valve_dynamics": False, "current_limit": False},
-    "Five poses, Slotine-Li": {"mode": "trajectory", "outer": "slotine_li"},
-    "Five poses, computed torque": {"mode": "trajectory", "outer": "computed_torque"},
-    "Press 50 N": {"mode": "hybrid_force", "force_n": 50.0},
-    "Press 220 N": {"mode": "hybrid_force", "force_n": 220.0},
-}
-
 
 def checked(s: Settings, **changes) -> Settings:
     """``s`` with ``changes``, each range-checked; raises ValueError naming the field."""
@@ -99,3 +77,25 @@ def checked(s: Settings, **changes) -> Settings:
         elif key in ("valve_dynamics", "current_limit", "friction") and not isinstance(value, bool):
             raise ValueError(f"{key} = {value!r}: true or false")
     return replace(s, **changes)
+
+
+#: What a preset or a lesson's baseline sets: everything but the session's own speed, noise seed and mystery.
+SESSION_OWN = ("speed", "seed", "mystery_seed")
+
+
+def complete(**changes) -> dict:
+    """Every setting but :data:`SESSION_OWN`: the lab's defaults with ``changes`` (range-checked)."""
+    s = checked(Settings(), **changes)
+    return {f: getattr(s, f) for f in Settings.__dataclass_fields__ if f not in SESSION_OWN}
+
+
+#: Complete settings: picking one leaves nothing of the previous experiment behind.
+PRESETS = {
+    "Fig. 4 at 1 Hz": complete(frequency_hz=1.0, kp_ma_per_nm=1.5),
+    "Fig. 4 at 5 Hz": complete(frequency_hz=5.0, kp_ma_per_nm=1.5),
+    "Ideal valve, 5 Hz": complete(frequency_hz=5.0, kp_ma_per_nm=1.5, valve_dynamics=False, current_limit=False),
+    "Five poses, Slotine-Li": complete(mode="trajectory", outer="slotine_li"),
+    "Five poses, computed torque": complete(mode="trajectory", outer="computed_torque"),
+    "Press 50 N": complete(mode="hybrid_force", force_n=50.0),
+    "Press 220 N": complete(mode="hybrid_force", force_n=220.0),
+}

@@ -1,0 +1,182 @@
+"""The lesson panel: beside the live plots, a lesson's objective, its steps and "Check my objective".
+
+Opening a lesson applies its complete baseline (:meth:`lab.lessons.Lesson.start`) and restarts
+the run, so a lesson gives the same results whatever was done before it in the tab; "Reset"
+returns to it. Every check is kept (:attr:`LessonPanel.results`) for the teacher's view and the
+lab report.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+from lab.dashboard.settings import complete
+
+FREE_LAB = "— free lab (no lesson) —"
+#: How a step's settings read on the page.
+SETTING_WORDS = {
+    "mode": "experiment",
+    "outer": "outer loop",
+    "joint": "sine joint",
+    "frequency_hz": "frequency [Hz]",
+    "amplitude_nm": "amplitude [N·m]",
+    "k_tau_per_s": "K [1/s]",
+    "kp_ma_per_nm": "K_P [mA/N·m]",
+    "omega_rad_s": "ω [rad/s]",
+    "lambda_per_s": "Λ [1/s]",
+    "p_supply_pa": "supply [kPa abs]",
+    "force_n": "normal force [N]",
+    "valve_dynamics": "valve dynamics",
+    "current_limit": "±10 mA limit",
+    "friction": "seal friction",
+}
+
+
+def describe(settings: dict) -> str:
+    """``{"p_supply_pa": 4e5, "friction": False}`` as "supply [kPa abs] 400, seal friction off"."""
+
+    def value(k, v):
+        if isinstance(v, bool):
+            return "on" if v else "off"
+        if k == "p_supply_pa":
+            return f"{v / 1e3:g}"
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    return ", ".join(f"{SETTING_WORDS.get(k, k)} {value(k, v)}" for k, v in settings.items()) or "nothing"
+
+
+@dataclass
+class CheckResult:
+    """One press of "Check my objective"."""
+
+    lesson: int
+    title: str
+    objective: str
+    passed: bool
+    feedback: str
+    mode: str
+    settings: dict
+    sim_time_s: float
+    wall_time: float
+    score: float | None = None  #: the objective's score (the tuning challenge: changes made), if it has one
+
+
+class LessonPanel:
+    """Built inside a GUI container of a :class:`~lab.dashboard.app.SessionView`."""
+
+    def __init__(self, view, lessons: list) -> None:
+        self.view = view
+        self.lessons = lessons
+        self.index: int | None = None  #: the open lesson (None: the free lab)
+        self.step = 0
+        self.results: list[CheckResult] = []
+        gui = view.client.gui
+        names = (FREE_LAB, *(f"{les.number}. {les.title}" for les in lessons))
+        self.pick = gui.add_dropdown(
+            "Lesson", names, initial_value=FREE_LAB, hint="opening a lesson applies its starting settings"
+        )
+        self.pick.on_update(lambda _: self.open(names.index(self.pick.value) - 1 if self.pick.value != FREE_LAB else None))
+        self.objective = gui.add_markdown("")
+        self.step_text = gui.add_markdown("")
+        self.buttons = gui.add_button_group("Step", ("Previous", "Apply this step", "Next"))
+        self.buttons.on_click(lambda ev: self.button(ev.target.value))
+        self.check_button = gui.add_button("Check my objective", color="green")
+        self.check_button.on_click(lambda _: self.check())
+        self.feedback = gui.add_markdown("")
+        self.about = gui.add_folder("About this lesson: goals and questions", expand_by_default=False)
+        with self.about:
+            self.page = gui.add_markdown("")
+        self._show()
+
+    # --- state --------------------------------------------------------------------------------
+
+    @property
+    def lesson(self):
+        return None if self.index is None else self.lessons[self.index]
+
+    def baseline(self) -> dict:
+        """Where "Reset" returns: the open lesson's starting settings, or the lab's defaults."""
+        return self.lesson.start() if self.lesson else complete()
+
+    def passed(self) -> dict[int, CheckResult]:
+        """Each lesson's last passing check."""
+        return {r.lesson: r for r in self.results if r.passed}
+
+    def summary(self) -> dict:
+        """What the teacher's view shows of this seat."""
+        les = self.lesson
+        return {
+            "lesson": f"{les.number}. {les.title}" if les else "free lab",
+            "step": f"{self.step + 1} of {len(les.steps)}" if les else "-",
+            "passed": sorted(self.passed()),
+            "checks": len(self.results),
+        }
+
+    # --- actions ------------------------------------------------------------------------------
+
+    def open(self, index: int | None) -> None:
+        """Open a lesson (None: the free lab) at its first step, from its own starting settings."""
+        self.index, self.step = index, 0
+        self.view.restart(self.baseline(), mystery_seed=-1)
+        self._show()
+        if self.lesson:
+            self.feedback.content = f"*Lesson {self.lesson.number} started from its own settings.*"
+
+    def button(self, which: str) -> None:
+        les = self.lesson
+        if les is None:
+            return
+        if which == "Previous":
+            self.step = max(0, self.step - 1)
+        elif which == "Next":
+            self.step = min(len(les.steps) - 1, self.step + 1)
+        else:
+            self.apply()
+            return
+        self._show()
+
+    def apply(self) -> None:
+        """Apply the current step's settings and say what changed."""
+        les = self.lesson
+        settings = les.steps[self.step].settings
+        if settings:
+            self.view.apply(settings)
+        self.feedback.content = f"*Step {self.step + 1} of lesson {les.number} applied: {describe(settings)}.*"
+        self.view.client.add_notification(
+            f"Step {self.step + 1} applied", describe(settings), color="blue", auto_close_seconds=3.0
+        )
+
+    def check(self) -> tuple[bool, str]:
+        """Judge the open lesson's objective on this session; show, keep and return the verdict."""
+        les = self.lesson
+        if les is None:
+            self.feedback.content = "**Not yet.** Choose a lesson first (the Lesson box above)."
+            return False, "no lesson open"
+        engine = self.view.engine
+        with self.view.lock:
+            ok, feedback = les.objective.check(engine)
+            score = les.objective.score(engine) if les.objective.score else None
+            s = engine.settings
+            result = CheckResult(
+                les.number, les.title, les.objective.text, bool(ok), feedback, s.mode, asdict(s), engine.t, time.time(), score
+            )
+        self.results.append(result)
+        self.feedback.content = f"**{'Done!' if ok else 'Not yet.'}** {feedback}"
+        if ok:  # "Not yet" stays in the panel, beside the plots: no pile of notifications over the arm
+            self.view.client.add_notification("Objective reached", feedback, color="green", auto_close_seconds=6.0)
+        return ok, feedback
+
+    def _show(self) -> None:
+        les = self.lesson
+        for handle in (self.objective, self.step_text, self.buttons, self.check_button, self.feedback, self.about):
+            handle.visible = les is not None
+        if les is None:
+            return
+        st = les.steps[self.step]
+        self.objective.content = f"**Lesson {les.number}: {les.title}.** Objective: {les.objective.text}"
+        self.step_text.content = (
+            f"**Step {self.step + 1} of {len(les.steps)}.** {st.text}\n\n*Apply this step sets: {describe(st.settings)}.*"
+        )
+        self.page.content = les.markdown()
+        self.feedback.content = ""

@@ -1,0 +1,202 @@
+"""The teacher's page: every seat's lesson, step, objectives passed, tuning-challenge score and
+sim/real-time ratio; a notice broadcast to all seats; the same mystery plant started on every
+seat (lesson 5, so the class can compare diagnoses).
+
+It is a small HTTP endpoint of its own (the standard library's ``http.server``, one thread) on
+a port beside the dashboard's, not a viser page: a viser tab would take a seat with its own
+simulations, and viser does not tell the server the address a tab opened, so a token in it
+could not be checked. The token is drawn with :mod:`secrets` at start and printed only in the
+teacher's terminal; every request without it gets 403.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import secrets
+import threading
+import time
+from dataclasses import asdict
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from urllib.parse import parse_qs, urlsplit
+
+SAMPLE_S = 2.0  #: how often each seat's simulated time is sampled for its sim/real ratio
+MAX_NOTICE_CHARS = 500
+
+
+class Teacher:
+    """Serves ``/teacher?token=...`` for a :class:`~lab.dashboard.app.LabServer`'s seats."""
+
+    def __init__(self, lab, host: str, port: int) -> None:
+        self.lab = lab
+        self.token = secrets.token_urlsafe(18)
+        self._ratio: dict[int, float | None] = {}
+        self._last: dict[int, tuple[float, float]] = {}
+        self._running = True
+        handler = type("Handler", (_Handler,), {"teacher": self})
+        self.http = ThreadingHTTPServer((host, port), handler)
+        self.http.daemon_threads = True
+        self.port = self.http.server_address[1]
+        self._threads = [
+            threading.Thread(target=self.http.serve_forever, name="lab-teacher", daemon=True),
+            threading.Thread(target=self._sample, name="lab-teacher-sample", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def url(self, host: str) -> str:
+        return f"http://{host}:{self.port}/teacher?token={self.token}"
+
+    def authorised(self, token: str | None) -> bool:
+        return token is not None and secrets.compare_digest(token.encode(), self.token.encode())
+
+    # --- what it shows ---------------------------------------------------------------------
+
+    def _sample(self) -> None:
+        """Each seat's simulated seconds per wall second over the last sample (a restart shows as -)."""
+        while self._running:
+            now = time.monotonic()
+            for cid, view in self.lab.seats():
+                t = view.engine.t
+                if cid in self._last:
+                    t0, w0 = self._last[cid]
+                    self._ratio[cid] = (t - t0) / (now - w0) if t >= t0 and now > w0 else None
+                self._last[cid] = (t, now)
+            time.sleep(SAMPLE_S)
+
+    def seats(self) -> list[dict]:
+        out = []
+        for cid, view in self.lab.seats():
+            lp = view.lesson
+            summary = lp.summary()
+            scores = {}
+            for r in lp.results:
+                if r.passed and r.score is not None:
+                    key = f"lesson {r.lesson}, {r.mode}"
+                    scores[key] = min(scores.get(key, r.score), r.score)
+            ratio = self._ratio.get(cid)
+            out.append(
+                {
+                    "seat": cid,
+                    **summary,
+                    "challenge": scores,
+                    "mode": view.engine.settings.mode,
+                    "sim_time_s": round(view.engine.t, 3),
+                    "paused": view.paused,
+                    "sim_real_ratio": None if ratio is None else round(ratio, 3),
+                    "settings": asdict(view.engine.settings),
+                    "last_checks": {
+                        r.lesson: {"passed": r.passed, "feedback": r.feedback, "settings": r.settings} for r in lp.results
+                    },
+                }
+            )
+        return out
+
+    def broadcast(self, text: str) -> int:
+        """Show ``text`` on every seat; returns how many seats got it."""
+        views = [view for _, view in self.lab.seats()]
+        for view in views:
+            view.notice(text)
+        return len(views)
+
+    def start_mystery(self, seed: int) -> int:
+        """The same hidden effect (drawn from ``seed``) in every seat's plants; returns the seats."""
+        views = [view for _, view in self.lab.seats()]
+        for view in views:
+            view.start_mystery(seed)
+        return len(views)
+
+    def page(self) -> str:
+        e = html.escape
+        rows = []
+        for s in self.seats():
+            challenge = "; ".join(f"{k}: {v:g} change(s)" for k, v in s["challenge"].items()) or "-"
+            ratio = "-" if s["sim_real_ratio"] is None else f"{s['sim_real_ratio']:.2f}"
+            rows.append(
+                f"<tr><td>{s['seat']}</td><td>{e(s['lesson'])}</td><td>{e(s['step'])}</td>"
+                f"<td>{', '.join(map(str, s['passed'])) or '-'}</td><td>{e(challenge)}</td><td>{e(s['mode'])}"
+                f"{' (paused)' if s['paused'] else ''}</td><td>{ratio}</td></tr>"
+            )
+        body = "".join(rows) or '<tr><td colspan="7">No seat taken.</td></tr>'
+        token = e(self.token)
+        return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>pneumatic-lab: teacher</title>
+<style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
+td,th{{border:1px solid #bbb;padding:.25em .7em;text-align:left}}</style></head><body>
+<h1>pneumatic-lab: the class</h1>
+<p>{len(rows)} seat(s) of {self.lab.max_sessions}. Refreshes every 5 s.</p>
+<table id="seats"><tr><th>seat</th><th>lesson</th><th>step</th><th>objectives passed</th>
+<th>tuning challenge (fewest changes)</th><th>experiment</th><th>sim / real time</th></tr>{body}</table>
+<h2>Notice to every seat</h2>
+<form method="post" action="/teacher/notice"><input type="hidden" name="token" value="{token}">
+<input name="message" size="60" maxlength="{MAX_NOTICE_CHARS}" placeholder="e.g. Five minutes left: download your lab report">
+<button type="submit">Send to all seats</button></form>
+<h2>Lesson 5: the same mystery plant on every seat</h2>
+<form method="post" action="/teacher/mystery"><input type="hidden" name="token" value="{token}">
+<input name="seed" type="number" min="0" max="2147483646" required placeholder="a seed">
+<button type="submit">Start it on all seats</button></form>
+<script>/* refresh the list every 5 s, unless the teacher is typing a notice or a seed */
+setInterval(() => {{ if (!Array.from(document.querySelectorAll("input:not([type=hidden])")).some(i => i.value)
+  && document.activeElement.tagName !== "INPUT") location.reload(); }}, 5000);</script>
+</body></html>
+"""
+
+    def stop(self) -> None:
+        self._running = False
+        self.http.shutdown()
+        self.http.server_close()
+
+
+class _Handler(BaseHTTPRequestHandler):
+    teacher: Teacher
+
+    def log_message(self, format, *args) -> None:  # noqa: A002 - the base class's name
+        pass  # the teacher's terminal shows the dashboard's own log, not every refresh
+
+    def _send(self, code: int, body: str, kind: str = "text/html; charset=utf-8", headers: dict | None = None) -> None:
+        data = body.encode()
+        self.send_response(code)
+        self.send_header("Content-Type", kind)
+        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Cache-Control", "no-store")
+        for k, v in (headers or {}).items():
+            self.send_header(k, v)
+        self.end_headers()
+        self.wfile.write(data)
+
+    def _refuse(self) -> None:
+        self._send(403, "<p>Wrong or missing teacher token.</p>")
+
+    def do_GET(self) -> None:  # noqa: N802 - http.server's name
+        url = urlsplit(self.path)
+        token = parse_qs(url.query).get("token", [None])[0]
+        if url.path not in ("/teacher", "/teacher/seats.json"):
+            return self._send(404, "<p>Not found.</p>")
+        if not self.teacher.authorised(token):
+            return self._refuse()
+        if url.path == "/teacher/seats.json":
+            return self._send(200, json.dumps(self.teacher.seats()), "application/json")
+        self._send(200, self.teacher.page())
+
+    def do_POST(self) -> None:  # noqa: N802
+        path = urlsplit(self.path).path
+        if path not in ("/teacher/notice", "/teacher/mystery"):
+            return self._send(404, "<p>Not found.</p>")
+        try:
+            n = min(int(self.headers.get("Content-Length") or 0), 10_000)
+        except ValueError:
+            return self._send(400, "<p>Bad Content-Length.</p>")
+        form = parse_qs(self.rfile.read(n).decode("utf-8", "replace"))
+        token = form.get("token", [None])[0]
+        if not self.teacher.authorised(token):
+            return self._refuse()
+        if path == "/teacher/notice":
+            message = form.get("message", [""])[0].strip()[:MAX_NOTICE_CHARS]
+            if message:
+                self.teacher.broadcast(message)
+        else:
+            seed = form.get("seed", [""])[0].strip()
+            if not (seed.isdigit() and int(seed) < 2**31 - 1):
+                return self._send(400, f"<p>seed {html.escape(seed)!r}: a whole number 0..2147483646.</p>")
+            self.teacher.start_mystery(int(seed))
+        self._send(303, "", headers={"Location": f"/teacher?token={token}"})
