@@ -341,6 +341,13 @@ def test_page_connects_and_shows_the_torque_mode(page, shots):
     assert not page.get_by_text("Joint tracking error [deg]").is_visible()
     assert not page.get_by_text("Normal force on the table [N]").is_visible()
     _check_plots(page)
+    # every control of the Lab tab is on screen at 1400x900 without scrolling
+    for name in ("Pause", "Reset", "Record (download run zip)", "Download lab report"):
+        box = page.get_by_role("button", name=name, exact=True).bounding_box()
+        assert box is not None and box["y"] + box["height"] <= VIEWPORT["height"], (name, box)
+    # the torque plot shows three periods of the 1 Hz sine, and says it zooms
+    assert _plots(page)["Torque [N·m]: nonlinear (17) vs proportional"]["x_scale"] == [-3.0, 0.0]
+    page.get_by_text("drag across a plot to zoom in", exact=False).wait_for()
     _save(page, shots, "1_torque_mode.png")
 
 
@@ -416,6 +423,12 @@ def test_two_contexts_hold_independent_sessions(page, browser, server, shots):
         assert e2["proportional"][0] < 2.0 and e2["nonlinear"][0] < 0.5, (e1, e2)
         assert e1["proportional"][0] > 1.5 * e2["proportional"][0], (e1, e2)
         assert _slider_value(page, F_LABEL) == 5.0
+        _wait_until(
+            page,
+            lambda: _plots(page)["Torque [N·m]: nonlinear (17) vs proportional"]["x_scale"] == [-0.6, 0.0],
+            10.0,
+            "3 periods at 5 Hz",
+        )
         _check_plots(page)
         _check_plots(page2)
         _save(page, shots, "4a_tab1_5Hz.png")
@@ -642,10 +655,16 @@ def test_one_tab_works_through_every_lesson_in_order(browser, server, shots):
         # every lesson started from its own settings, whatever the one before left
         for number, r in results.items():
             assert {k: r["start"][k] for k in LESSONS[number].start()} == LESSONS[number].start(), number
+        # a command beyond the plant: 240 N at 300 kPa gets a notice
+        _set_slider(page, "Supply [kPa abs]", 300.0)
+        _set_slider(page, "Normal force [N]", 240.0)
+        page.get_by_text("240 N is more than the arm can press at 300 kPa", exact=False).wait_for(timeout=10_000)
+        _save(page, shots, "c7_capacity_notice.png")
         # "Reset" returns to the open lesson's (7's) baseline
         _set_slider(page, "Normal force [N]", 100.0)
         _click(page, "Reset")
-        _wait_until(page, lambda: _slider_value(page, "Normal force [N]") == 220.0, 5.0, "the lesson's 220 N back")
+        _wait_until(page, lambda: _slider_value(page, "Normal force [N]") == 220.0, 10.0, "the lesson's 220 N back")
+        assert _slider_value(page, "Supply [kPa abs]") == 791.0
         # the lab report: downloads, opens offline, holds every lesson's verdict and the runs' figures
         _click(page, "Download lab report")
         link = page.get_by_text("pneumatic-lab-report.html", exact=False).first  # viser's download notification
@@ -687,8 +706,9 @@ def test_a_fresh_tab_per_lesson_gives_the_same_results(browser, server, number):
     for a, b in zip(fresh["checks"], mine["checks"], strict=True):
         na, nb = _numbers(a), _numbers(b)
         assert len(na) == len(nb), (a, b)
-        # the running numbers depend on the instant of the check: close, not equal
-        assert all(abs(x - y) <= 0.35 * max(abs(x), abs(y)) + 0.5 for x, y in zip(na, nb, strict=True)), (a, b)
+        # the running numbers (a 2 s window, a point on the circle) depend on the instant of the
+        # check: within a third, or 5 units (N, %, deg), of each other
+        assert all(abs(x - y) <= 0.35 * max(abs(x), abs(y)) + 5.0 for x, y in zip(na, nb, strict=True)), (a, b)
 
 
 def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server, shots):

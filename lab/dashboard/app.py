@@ -332,15 +332,15 @@ class SessionView:
             f_max = self._force_capacity(s.p_supply_pa)
             if s.force_n > f_max:
                 text = (
-                    f"⚠ **{s.force_n:.0f} N is more than the arm can press at {s.p_supply_pa / 1e3:.0f} kPa:** about "
-                    f"{f_max:.0f} N at the far side of the circle, where the shoulder runs out of torque. Expect less."
+                    f"**Beyond the plant:** {s.force_n:.0f} N is more than the arm can press at {s.p_supply_pa / 1e3:.0f} kPa, "
+                    f"about {f_max:.0f} N at the far side of the circle, where the shoulder runs out of torque. Expect less."
                 )
         elif s.mode == "torque_sine":
             cap = torque_capacity_nm(self.engine.params, s.p_supply_pa)[s.joint - 1]
             if s.amplitude_nm > cap:
                 text = (
-                    f"⚠ **{s.amplitude_nm:.1f} N·m is more than joint {s.joint} can give at {s.p_supply_pa / 1e3:.0f} kPa** "
-                    f"(r A (P_s − P_atm) = {cap:.1f} N·m): the peaks will be cut."
+                    f"**Beyond the plant:** {s.amplitude_nm:.1f} N·m is more than joint {s.joint} can give at "
+                    f"{s.p_supply_pa / 1e3:.0f} kPa (r A (P_s − P_atm) = {cap:.1f} N·m): the peaks will be cut."
                 )
         self.capacity_notice.content = text
         self.capacity_notice.visible = bool(text)
