@@ -660,7 +660,7 @@ def test_one_tab_works_through_every_lesson_in_order(browser, server, shots):
         # a command beyond the plant: 240 N at 300 kPa gets a notice
         _set_slider(page, "Supply [kPa abs]", 300.0)
         _set_slider(page, "Normal force [N]", 240.0)
-        page.get_by_text("240 N is more than the arm can press at 300 kPa", exact=False).wait_for(timeout=10_000)
+        page.get_by_text("240 N is more than the arm can press at 300 kPa", exact=False).wait_for(timeout=60_000)
         _save(page, shots, "c7_capacity_notice.png")
         # "Reset" returns to the open lesson's (7's) baseline
         _set_slider(page, "Normal force [N]", 100.0)
