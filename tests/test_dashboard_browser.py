@@ -523,8 +523,6 @@ from lab.lessons import discover_lessons  # noqa: E402
 LESSONS = {les.number: les for les in discover_lessons()}
 #: (lesson, step index) -> the student's own changes after applying that step, then a check
 STUDENT = {(6, 0): {K_LABEL: 120.0}, (6, 1): {"Slotine-Li Λ [1/s]": 16.0}}
-#: lesson 5 needs the diagnosis against a known baseline (diagnose(known=...)), which lands separately
-WITHOUT_DIAGNOSIS = (1, 2, 3, 4, 6, 7)
 MYSTERY_SEEDS = (2, 3, 5)  #: lesson 5: friction on J1, a supply droop, heat transfer on J3 (lab.sim.mystery)
 _class: dict = {}
 
@@ -650,7 +648,7 @@ def test_one_tab_works_through_every_lesson_in_order(browser, server, shots):
     try:
         assert [les for les in LESSONS] == list(range(1, 8))
         results = {}
-        for number in WITHOUT_DIAGNOSIS:
+        for number in LESSONS:
             results[number] = _follow(page, server, number, shots, seed=MYSTERY_SEEDS[0])
             assert all(c.startswith("Done!") for c in results[number]["checks"]), (number, results[number])
         _class["one_tab"] = results
@@ -681,9 +679,9 @@ def test_one_tab_works_through_every_lesson_in_order(browser, server, shots):
         text = report.locator("body").inner_text()
         for les in LESSONS.values():
             assert f"{les.number}. {les.title}" in text
-        assert text.count("passed") >= len(WITHOUT_DIAGNOSIS), text[:2000]
+        assert text.count("passed") >= 7 and "Verdict:" in text, text[:2000]
         sizes = report.evaluate("() => Array.from(document.images).map(i => i.naturalWidth)")
-        assert len(sizes) >= 6 and min(sizes) > 100, sizes
+        assert len(sizes) >= 7 and min(sizes) > 100, sizes
         report.screenshot(path=str(shots / "lab_report.png"), full_page=False)
         shutil.copy(shots / "lab_report.png", SHOTS_COPY / "lab_report.png")
         report.context.close()
@@ -711,6 +709,27 @@ def test_a_fresh_tab_per_lesson_gives_the_same_results(browser, server, number):
         # the running numbers (a 2 s window, a point on the circle) depend on the instant of the
         # check: within a third, or 5 units (N, %, deg), of each other
         assert all(abs(x - y) <= 0.35 * max(abs(x), abs(y)) + 5.0 for x, y in zip(na, nb, strict=True)), (a, b)
+
+
+def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server, shots):
+    from lab.sim.mystery import draw_mystery
+
+    verdicts = {}
+    one_tab = _class.get("one_tab")
+    if one_tab is not None:
+        verdicts[MYSTERY_SEEDS[0]] = one_tab[5]["verdict"]
+    for seed in MYSTERY_SEEDS:
+        if seed in verdicts:
+            continue
+        context, page = _open(browser, server.url)
+        try:
+            r = _follow(page, server, 5, seed=seed)
+        finally:
+            context.close()
+        assert r["checks"][-1].startswith("Done!"), r
+        verdicts[seed] = r["verdict"]
+    for seed, verdict in verdicts.items():
+        assert f"Verdict: {draw_mystery(seed).effect}" in verdict, (seed, draw_mystery(seed).spec, verdict)
 
 
 def test_teacher_page_lists_the_seats_and_refuses_a_wrong_token(browser, server, shots):

@@ -403,6 +403,14 @@ class SessionView:
         self._changed(mystery_seed=seed)
         self.diagnose.mystery_text.content = "*The teacher started a mystery plant: record, diagnose, then reveal.*"
 
+    def known_effects(self) -> list[str]:
+        """What the student's baseline model already has (the bench plant as set): the diagnosis
+        looks for what is left beyond it."""
+        s = self.engine.settings
+        known = ["valve_dynamics"] if s.valve_dynamics else []
+        known += ["friction"] if s.friction else []
+        return known + (["driver_limit:current_limit_ma=10"] if s.current_limit else [])
+
     def notice(self, text: str) -> None:
         """A notice from the teacher: a notification, and kept above the lesson."""
         self.teacher_notice.content = f"**From the teacher:** {text}"

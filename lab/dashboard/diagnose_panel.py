@@ -141,6 +141,7 @@ class DiagnosePanel:
                 runs,
                 out_dir=out,
                 progress=lambda msg: setattr(self.progress, "content", f"*{msg}*"),
+                known=self.view.known_effects(),  # against the plant the student knows, not the paper's ideal
             )
         except (LabError, ValueError) as e:
             self.progress.content = ""
