@@ -10,6 +10,8 @@ from lab.lessons import Lesson, Objective, Step, main
 #: The headless run's mystery: drawn among effects a short recording shows clearly.
 HEADLESS_EFFECTS = ("payload", "valve_dynamics", "friction")
 HEADLESS_SEED = 3
+#: What the student already knows of the bench plant, as ``--known`` effects (as the dashboard does)
+BENCH_KNOWN = ("valve_dynamics", "friction", "driver_limit:current_limit_ma=10")
 
 
 def objective(engine):
@@ -40,7 +42,7 @@ def headless(out: Path):
     from lab.sim.mystery import draw_mystery
 
     mystery = draw_mystery(HEADLESS_SEED, HEADLESS_EFFECTS)
-    plant = ex.PlantSettings(effects=(mystery.spec,))
+    plant = ex.PlantSettings(valve_dynamics=True, friction=True, effects=(mystery.spec,))  # the realistic plant
     runs = []
     for k, (name, run) in enumerate(
         (
@@ -52,7 +54,7 @@ def headless(out: Path):
         path = out / f"mystery_{k}_{name}.csv"
         write_run(path, result.columns, meta)
         runs.append(path)
-    doc = diagnose(runs, out_dir=out / "diagnosis")
+    doc = diagnose(runs, out_dir=out / "diagnosis", known=BENCH_KNOWN)
     for k, (png, _caption) in enumerate(report_figures((out / "diagnosis" / "report.html").read_text())):
         (out / f"diagnosis_{k}.png").write_bytes(png)
     verdict = doc["verdict"]
@@ -63,6 +65,11 @@ def headless(out: Path):
             f"verdict {verdict['effect']}; {mystery.reveal()}",
         ),
         ("modelling it shrinks the held-out gap", verdict.get("shrink", 0.0) >= 0.5, f"shrink {verdict.get('shrink', 0.0):.2f}"),
+        (
+            "against the bench plant the student knows",
+            [k["effect"] for k in doc["nominal"]["known"]] == [k.split(":")[0] for k in BENCH_KNOWN],
+            doc["nominal"]["model"],
+        ),
     ]
 
 

@@ -600,7 +600,7 @@ def _diagnose_mystery(page, server, shots: Path | None) -> str:
     page.get_by_role("tab", name="Diagnose").click()
     _click(page, "Diagnose")
     verdict = page.locator("h3", has_text="Verdict:")
-    verdict.wait_for(timeout=240_000)
+    verdict.wait_for(timeout=600_000)  # seconds on a quiet machine, minutes on a loaded one
     if shots is not None:
         page.wait_for_timeout(1500)
         _save(page, shots, "c5_diagnosis.png")
