@@ -693,7 +693,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--summary-every", type=float, default=SUMMARY_EVERY_S, metavar="S", help="a load summary line every S s (default 30)"
     )
-    ap.add_argument("--teacher-port", type=int, default=None, help="port of the teacher's page (default: the port + 1)")
+    ap.add_argument(
+        "--teacher-port", type=int, default=0, help="port of the teacher's page (default 0: a free port, printed with the link)"
+    )
     args = ap.parse_args(argv)
     if not 1 <= args.port <= 65535:
         ap.error(f"--port {args.port}: must be 1..65535")
@@ -701,7 +703,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--max-sessions {args.max_sessions}: must be at least 1")
     if not args.summary_every > 0:
         ap.error(f"--summary-every {args.summary_every}: must be positive")
-    teacher_port = args.port + 1 if args.teacher_port is None else args.teacher_port
+    # not port + 1: deploy/ starts processes on consecutive ports, and the next one's port must stay free
+    teacher_port = args.teacher_port
     if not 0 <= teacher_port <= 65535 or teacher_port == args.port:
         ap.error(f"--teacher-port {teacher_port}: must be 0..65535 and not the dashboard's port")
     lab = LabServer(args.host, args.port, args.max_sessions, teacher_port)
