@@ -141,7 +141,8 @@ def test_the_frame_clock_staggers_sessions_and_caps_the_plots():
     while t < 10.0:
         due = clock.due(keys, t)
         per_pass.append(len(due))
-        for k, plots in due:
+        for k, plots, late in due:
+            assert not late  # an idle loop draws every frame on time
             plots_drawn[k] += plots
             clock.drawn(k, t, plots)
         clock.account(0.001, 0.005)  # an idle loop: the rate stays at its top
@@ -150,6 +151,14 @@ def test_the_frame_clock_staggers_sessions_and_caps_the_plots():
     assert frames == pytest.approx(30 * clock.max_hz * 10.0, rel=0.05)
     assert max(per_pass) <= 4  # spread over the passes, not 30 at once
     assert all(0.9 * PLOT_HZ * 10 <= n <= PLOT_HZ * 10 + 1 for n in plots_drawn.values()), plots_drawn
+
+
+def test_a_frame_late_by_more_than_the_floor_period_is_flagged():
+    clock = FrameClock()
+    clock.due([1, 2], 0.0)
+    assert [k for k, _, late in clock.due([1, 2], 0.2) if late] == []
+    late = clock.due([1, 2], 1.0 / MIN_HZ + 0.1)  # a loop pass that took half a second and more
+    assert sorted(k for k, _, is_late in late if is_late) == [1, 2]
 
 
 def test_the_frame_clock_backs_off_under_load_and_recovers():

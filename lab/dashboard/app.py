@@ -489,9 +489,9 @@ class LabServer:
                     view.tick(dt)
                 except Exception:  # one session's failure never takes the server down
                     traceback.print_exc()
-            drawn_until = time.perf_counter() + STEP_PERIOD_S  # draw for at most one period a pass
-            for cid, plots in clock.due(sessions.keys(), now):
-                if time.perf_counter() > drawn_until:
+            drawn_until = time.perf_counter() + STEP_PERIOD_S  # draw for about one period a pass ...
+            for cid, plots, late in clock.due(sessions.keys(), now):
+                if time.perf_counter() > drawn_until and not late:  # ... but never let a page stall
                     break  # the rest stay due and go first in the next pass
                 view = sessions[cid]
                 if cid not in self.sessions:

@@ -153,7 +153,9 @@ class Pace:
 class FrameClock:
     """Which sessions draw now: staggered frames at ``hz``, plots at most at PLOT_HZ.
 
-    The loop reports each pass's busy time (stepping + drawing) with :meth:`account`; once a second
+    A session whose frame is late by more than 1 / min_hz is drawn whatever the loop's budget, so that
+    even when the simulations cannot keep up (too many for the machine) every page still moves at
+    about min_hz. The loop reports each pass's busy time (stepping + drawing) with :meth:`account`; once a second
     the rate falls by a quarter if the loop was busy more than BUSY_HIGH of the time, and climbs by
     a fifth below BUSY_LOW. A pass that worked longer than LAG_S lowers it at once. So under load the display
     slows down first and the simulations keep their time.
@@ -167,8 +169,9 @@ class FrameClock:
         self._added = 0
         self._busy_s = self._wall_s = 0.0
 
-    def due(self, keys, now: float) -> list[tuple[int, bool]]:
-        """(key, with plots) of the sessions whose frame is due, most overdue first; forgets gone keys."""
+    def due(self, keys, now: float) -> list[tuple[int, bool, bool]]:
+        """(key, with plots, late) of the sessions whose frame is due, most overdue first; late: overdue
+        by more than 1 / min_hz (to be drawn whatever the loop's budget); forgets gone keys."""
         period = 1.0 / self.hz
         for k in list(self._next):
             if k not in keys:
@@ -179,11 +182,7 @@ class FrameClock:
                 self._next[k] = now + period * ((0.618034 * self._added) % 1.0)
                 self._next_plot[k] = self._next[k]
         due = sorted((t, k) for k, t in self._next.items() if t <= now)
-        out = []
-        for _, k in due:
-            plots = self._next_plot[k] <= now
-            out.append((k, plots))
-        return out
+        return [(k, self._next_plot[k] <= now, t <= now - 1.0 / self.min_hz) for t, k in due]
 
     def drawn(self, key: int, now: float, plots: bool) -> None:
         """Schedule ``key``'s next frame (and its next plots) after drawing one at ``now``."""
