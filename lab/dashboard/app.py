@@ -472,8 +472,9 @@ class LabServer:
 
     def _loop(self) -> None:
         """Step every session each pass (at most STEP_PERIOD_S apart), then draw the sessions whose
-        frame is due (FrameClock: staggered, slower under load); a summary line every
-        ``summary_every_s``."""
+        frame is due (FrameClock: staggered, slower under load); pages whose frame is late are drawn
+        between the sessions' steps too, so that a long pass (more simulations than the machine
+        can run) does not stall them; a summary line every ``summary_every_s``."""
         clock = self.clock = FrameClock()
         last = time.perf_counter()
         usage_at = (last, *process_usage())  # (wall, CPU s, RSS MB) at the last summary
@@ -489,23 +490,27 @@ class LabServer:
                     view.tick(dt)
                 except Exception:  # one session's failure never takes the server down
                     traceback.print_exc()
-            drawn_until = time.perf_counter() + STEP_PERIOD_S  # draw for about one period a pass ...
-            for cid, plots, late in clock.due(sessions.keys(), now):
-                if time.perf_counter() > drawn_until and not late:  # ... but never let a page stall
-                    break  # the rest stay due and go first in the next pass
-                view = sessions[cid]
-                if cid not in self.sessions:
-                    continue
-                try:
-                    view.render(plots)
-                except Exception:
-                    traceback.print_exc()
-                clock.drawn(cid, now, plots)
+                if time.perf_counter() - now > 1.0 / clock.min_hz:
+                    self._draw(sessions, time.perf_counter(), 0.0)  # the late pages only
+            self._draw(sessions, now, time.perf_counter() + STEP_PERIOD_S)
             busy = time.perf_counter() - now
             clock.account(busy, dt)
             if now - usage_at[0] >= self.summary_every_s:
                 usage_at = self._summary(sessions, usage_at)
             time.sleep(max(0.0, STEP_PERIOD_S - busy))
+
+    def _draw(self, sessions: dict, now: float, until: float) -> None:
+        """Render the due frames, most overdue first, until ``until`` (perf_counter); late ones always."""
+        for cid, plots, late in self.clock.due(sessions.keys(), now):
+            if time.perf_counter() > until and not late:
+                break  # the rest stay due and go first next time
+            if cid not in self.sessions:
+                continue
+            try:
+                sessions[cid].render(plots)
+            except Exception:
+                traceback.print_exc()
+            self.clock.drawn(cid, now, plots)
 
     def _summary(self, sessions: dict, since: tuple[float, float, float]) -> tuple[float, float, float]:
         """Print one line: sessions by mode, the worst real-time ratio, display rate, CPU, RSS."""
