@@ -207,12 +207,15 @@ def test_the_status_line_reaches_the_page_every_second():
         t_end = t_reset + 10.0
         while time.monotonic() < t_end:
             after = [
-                float(m.group(1)) for t, text in client.markdown_updates() if t > t_reset + 0.2 and (m := STATUS.search(text))
+                (t, float(m.group(1)))
+                for t, text in client.markdown_updates()
+                if t > t_reset + 0.2 and (m := STATUS.search(text))
             ]
             if after:
                 break
             time.sleep(0.1)
-        assert after and after[0] < 1.0, after
+        # counted from 0 again: no more simulated seconds than wall seconds since the reset (at most real time)
+        assert after and after[0][1] < sims[-1] and after[0][1] <= after[0][0] - t_reset + 0.3, (after, sims[-1])
     finally:
         client.close()
         lab.stop()
