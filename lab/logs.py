@@ -23,11 +23,17 @@ Decisions on points the page leaves open (each enforced below):
   an id, so which ids a consumer supports is the consumer's decision.
 - Integers of the sidecar (joint numbers) may be written as integral JSON floats (``1.0``).
 - JSON that the RFC leaves ambiguous or forbids is rejected: duplicate keys, ``NaN``,
-  ``Infinity``.
+  ``Infinity``, and nesting too deep for the parser (a one-line error, not a RecursionError).
+- The writer records the SHA-256 of the CSV's bytes in the sidecar (key ``csv_sha256``, an
+  unknown key to the page, so other readers ignore it) and moves the CSV into place first, the
+  sidecar last. When the key is present the reader checks it, after every other check: a kill
+  between the two moves leaves the new CSV beside the old sidecar, which is then refused
+  instead of read as a valid pair. The key is not part of :attr:`Run.meta`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import numbers
@@ -35,6 +41,7 @@ import os
 import re
 import secrets
 import shutil
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,6 +75,8 @@ I_MAX_MA = 10.001  # [mA] driver range ±10 mA (ROBOT_SPEC.md) plus rounding sla
 SUPPLY_PRESSURE_PA = 790825.0  # [Pa] default regulator setting, ROBOT_SPEC.md
 P_ATM_PA = 101325.0  # [Pa] default exhaust pressure, ROBOT_SPEC.md
 T_SUPPLY_K = 293.15  # [K] default supply temperature, ROBOT_SPEC.md
+CSV_HASH_KEY = "csv_sha256"  #: sidecar key: SHA-256 (hex) of the CSV's bytes, written by write_run
+STALE_TEMP_S = 3600.0  #: [s] a writer's temporary older than this is a leftover of a killed write: swept
 
 _PRESSURE_COLUMNS = tuple(f"p{c}{j}" for c in "ab" for j in (1, 2, 3))
 _CURRENT_COLUMNS = ("i1", "i2", "i3")
@@ -201,6 +210,8 @@ def _parse_sidecar(text: str, where: str) -> dict:
         raise LogFormatError(f"{where}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except ValueError as e:  # duplicate key, NaN, Infinity
         raise LogFormatError(f"{where}: invalid JSON: {e}") from None
+    except RecursionError:
+        raise LogFormatError(f"{where}: invalid JSON: nested too deeply for a sidecar") from None
     return _check_meta(meta, where)
 
 
@@ -445,7 +456,18 @@ def read_run(csv_path: str | Path) -> Run:
     csv_text = _read_text(path, "file not found")
     side_text = _read_text(side, f"missing sidecar: {path.name} needs {side.name} beside it")
     meta = _parse_sidecar(side_text, str(side))
-    return Run(csv_path=path, columns=_parse_csv(csv_text, str(path)), meta=meta)
+    columns = _parse_csv(csv_text, str(path))
+    recorded = meta.pop(CSV_HASH_KEY, None)
+    if recorded is not None and recorded != _sha256(csv_text):
+        raise LogFormatError(
+            f"{side}: key '{CSV_HASH_KEY}' does not match {path.name}: the CSV was replaced or edited after this "
+            "sidecar was written (an interrupted write?); remove the key to accept the CSV as it is"
+        )
+    return Run(csv_path=path, columns=columns, meta=meta)
+
+
+def _sha256(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def _read_text(path: Path, missing: str) -> str:
@@ -469,7 +491,9 @@ def write_run(csv_path: str | Path, columns: Mapping[str, Any], meta: Mapping) -
     numbers are written with ``repr`` (shortest exact decimal). ``meta`` keeps its key
     order, with ``format`` set to :data:`FORMAT`. Both files are checked with the reader's
     code first, written to temporaries and moved into place: on any failure nothing is
-    left behind and an existing pair is untouched.
+    left behind and an existing pair is untouched. The CSV is moved into place before the
+    sidecar, which records the CSV's hash (``csv_sha256``): a reader never takes a CSV and a
+    sidecar of two different writes for a pair. Temporaries of killed writes are swept.
     """
     path = Path(csv_path)
     side = _sidecar_path(path)
@@ -483,10 +507,15 @@ def write_run(csv_path: str | Path, columns: Mapping[str, Any], meta: Mapping) -
         raise LogFormatError(f"{side_where}: meta must be a mapping, got {type(meta).__name__}")
     meta_out = {"format": FORMAT, **meta}
     meta_out["format"] = FORMAT
-    meta_out = _jsonable(meta_out, "", side_where)
+    meta_out[CSV_HASH_KEY] = _sha256(csv_text)
+    try:
+        meta_out = _jsonable(meta_out, "", side_where)
+    except RecursionError:
+        raise LogFormatError(f"{side_where}: meta is nested too deeply") from None
     json_text = json.dumps(meta_out, indent=2, ensure_ascii=False) + "\n"
     _parse_sidecar(json_text, side_where)
-    _write_pair([(side, json_text), (path, csv_text)])
+    _sweep_temporaries(path, side)
+    _write_pair([(path, csv_text), (side, json_text)])
 
 
 def _format_csv(columns: Mapping[str, Any], where: str) -> str:
@@ -575,3 +604,16 @@ def _write_pair(files: list[tuple[Path, str]]) -> None:
 
 def _temp_name(target: Path, kind: str) -> Path:
     return target.with_name(f".{target.name}.{secrets.token_hex(6)}.{kind}")
+
+
+def _sweep_temporaries(*targets: Path) -> None:
+    """Remove the temporaries (``_temp_name``) of these targets that a killed write left behind."""
+    old = time.time() - STALE_TEMP_S
+    for target in targets:
+        pattern = re.compile(rf"\.{re.escape(target.name)}\.[0-9a-f]{{12}}\.(?:tmp|bak)")
+        for entry in os.scandir(target.parent):
+            try:
+                if pattern.fullmatch(entry.name) and entry.stat(follow_symlinks=False).st_mtime < old:
+                    os.unlink(entry.path)
+            except OSError:
+                pass

@@ -14,8 +14,8 @@ def objective(engine):
     s = engine.settings
     if s.mode != "torque_sine" or s.frequency_hz < 4.9:
         return False, "Run the torque sine at 5 Hz (preset 'Fig. 4 at 5 Hz')."
-    if not (s.valve_dynamics and s.current_limit):
-        return False, "Keep the realistic valve: valve dynamics and the ±10 mA limit on."
+    if not (s.valve_dynamics and s.driver_limit_ma == 10.0):
+        return False, "Keep the realistic valve: valve dynamics on and the driver limit at 10 mA."
     errs = engine.torque_errors()
     if "nonlinear" not in errs:
         return False, "Let it run a few seconds first."

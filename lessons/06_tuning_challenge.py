@@ -26,8 +26,8 @@ def changes(engine) -> list[str]:
 
 def objective(engine):
     s = engine.settings
-    if not (s.valve_dynamics and s.current_limit and s.friction):
-        return False, "The challenge is under realistic effects: keep valve dynamics, the current limit and friction on."
+    if not (s.valve_dynamics and s.driver_limit_ma == 10.0 and s.friction):
+        return False, "The challenge is under realistic effects: keep valve dynamics and friction on, the driver limit at 10 mA."
     changed = changes(engine)
     if s.mode == "torque_sine":
         if s.frequency_hz < 4.9:

@@ -35,7 +35,7 @@ from lab.dashboard.settings import PRESETS, RANGES, REBUILD, Settings, checked
 from lab.errors import SimulationDiverged
 from lab.logs import read_run
 
-VALIDATE_LOG = Path("/work/shared/tools/validate_log.py")
+VALIDATE_LOG = Path(__file__).resolve().parents[1].parent / "shared" / "tools" / "validate_log.py"
 #: computed torque with ω = 1e4 rad/s (25x the slider's top) drives a chamber past its supply in < 1 s
 DIVERGING = replace(Settings(), mode="trajectory", outer="computed_torque", omega_rad_s=1.0e4)
 
@@ -132,7 +132,7 @@ def test_live_gains_apply_without_rebuilding():
         {"joint": 2},
         {"p_supply_pa": 6.0e5},
         {"valve_dynamics": False},
-        {"current_limit": False},
+        {"driver_limit_ma": 4.0},
         {"friction": False},
         {"seed": 7},
     ],
@@ -467,8 +467,10 @@ def test_record_keeps_the_last_seconds_asked_for(lab):
         for _ in range(20):
             view.tick(0.1)  # 2 s
         view.record_s.value = 1.0
+        with zipfile.ZipFile(io.BytesIO(view.recording_zip())) as z:
+            assert sorted(len(z.read(n).decode().splitlines()) - 1 for n in z.namelist() if n.endswith(".csv")) == [500, 500]
         view.record(None)
-        assert [len(ch.record) for ch in view.engine.channels] == [500, 500]
+        assert all(len(ch.record) >= 1000 for ch in view.engine.channels)  # the buffer stays whole
         _wait(lambda: any(m["type"] == "FileTransferStartDownload" for m in browser.received), 5.0, "the download")
 
 

@@ -23,7 +23,7 @@ from lab.logs import (
     write_run,
 )
 
-VALIDATOR = Path("/work/shared/tools/validate_log.py")
+VALIDATOR = Path(__file__).resolve().parents[1].parent / "shared" / "tools" / "validate_log.py"
 META = {
     "format": FORMAT,
     "robot": "pneumatic_3r",
@@ -168,7 +168,7 @@ def test_writer_layout(tmp_path):
     header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
     assert header == list(REQUIRED_COLUMNS) + ["fz", "zz", "ps"]
     side = (tmp_path / "run.json").read_text()
-    assert list(json.loads(side)) == ["format", "sample_rate_hz", "experiment", "robot"]
+    assert list(json.loads(side)) == ["format", "sample_rate_hz", "experiment", "robot", "csv_sha256"]
     assert json.loads(side)["format"] == FORMAT and side.startswith('{\n  "format"')
 
 

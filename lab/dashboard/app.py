@@ -8,6 +8,7 @@ lock. A diverging plant resets that session with a notification; the others carr
 from __future__ import annotations
 
 import argparse
+import signal
 import threading
 import time
 import traceback
@@ -18,10 +19,11 @@ import viser.uplot as uplot
 import yourdfpy
 from viser.extras import ViserUrdf
 
-from lab.dashboard.diagnose_panel import DiagnosePanel
-from lab.dashboard.engine import DISPLAY_SECONDS, Engine
+from lab.dashboard.diagnose_panel import DiagnosePanel, sweep_stale_folders
+from lab.dashboard.engine import DISPLAY_SECONDS, RECORD_SECONDS, Engine
+from lab.dashboard.intake import guard_values
 from lab.dashboard.render import PLOT_STRIDE, FrameClock, JointPoser, Pace, PressureBars, process_usage
-from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, Settings
+from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, Settings, shown
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
@@ -134,13 +136,13 @@ class SessionView:
             self._slider("Normal force [N]", "force_n", 5.0)
         with gui.add_folder("Plant"):
             self._slider("Supply [kPa abs]", "p_supply_pa", 5.0, scale=1e3)
+            self._slider("Driver limit [mA]", "driver_limit_ma", 0.5, hint="the valve sees at most ± this current")
             for field, label in (
                 ("valve_dynamics", "Valve dynamics (40 Hz)"),
-                ("current_limit", "±10 mA limit"),
                 ("friction", "Seal friction"),
             ):
                 box = gui.add_checkbox(label, getattr(s, field))
-                box.on_update(lambda _, f=field, b=box: self.set(**{f: bool(b.value)}))
+                box.on_update(lambda _, f=field, b=box: self.set(**{f: b.value}))
                 self.controls[field] = (box, None)
         with gui.add_folder("Run"):
             self.pause = gui.add_button("Pause")
@@ -260,7 +262,8 @@ class SessionView:
     # --- actions ----------------------------------------------------------------------------
 
     def set(self, **changes) -> None:
-        """Apply settings from the page, range-checked on the server."""
+        """Apply settings from the page, type- and range-checked on the server (a refusal is
+        notified to this student, quoting at most a few dozen characters of the value)."""
         try:
             with self.lock:
                 mode_before = self.engine.settings.mode
@@ -297,16 +300,20 @@ class SessionView:
         self._trace = []
 
     def recording_zip(self) -> bytes:
-        """The last "Record last [s]" seconds of every simulation, as runs in a zip."""
+        """The last "Record last [s]" seconds of every simulation, as runs in a zip (the buffer
+        stays whole); ValueError for a length outside 0 < s <= RECORD_SECONDS."""
+        seconds = self.record_s.value
+        if not (isinstance(seconds, (int, float)) and 0 < seconds <= RECORD_SECONDS):
+            raise ValueError(f"Record last = {shown(seconds)} s: from above 0 to {RECORD_SECONDS:g} s")
         with self.lock:
-            keep = int(self.record_s.value * self.engine.rate_hz)
-            for ch in self.engine.channels:
-                while len(ch.record) > keep:
-                    ch.record.popleft()
-            return self.engine.recording_zip()
+            return self.engine.recording_zip(seconds)
 
     def record(self, client: viser.ClientHandle | None) -> None:
-        data = self.recording_zip()
+        try:
+            data = self.recording_zip()
+        except ValueError as e:
+            self.client.add_notification("Recording refused", str(e), color="red", auto_close_seconds=5.0)
+            return
         (client or self.client).send_file_download(f"pneumatic-lab-{self.engine.settings.mode}.zip", data)
 
     def _on_mode_change(self) -> None:
@@ -362,6 +369,7 @@ class SessionView:
             self.pace.sample(time.perf_counter(), e.t, ch.sim)
             newest = ch.display.view()[-1]
             p_pa = [newest[ch.index[f"p{c}{j}"]] for j in (1, 2, 3) for c in "ab"]
+            p_supply_pa = e.settings.p_supply_pa  # a bar is full at the session's supply
             arm_moves = mode != "torque_sine"
             tip_now = e.arm.tip_position(q) if arm_moves else None
             if arm_moves and mode != "hybrid_force":
@@ -378,7 +386,7 @@ class SessionView:
                 numbers = self.pace.line(e.t, self.paused, e.settings.speed) + "\n\n" + numbers
         with self.client.atomic():
             self.poser.set(q)
-            self.bars.show(p_pa)
+            self.bars.show(p_pa, p_supply_pa)
             self.trace.visible = self.ref_marker.visible = arm_moves
             if arm_moves:
                 self._trace = (self._trace + [tip_now])[-90:]
@@ -434,15 +442,24 @@ class SessionView:
 
 
 class LabServer:
-    """The viser server, its sessions and the loop that steps them."""
+    """The viser server, its sessions and the loop that steps them.
+
+    Seating is one step under the lock (a seat is taken before its session is built, so tabs
+    connecting at once never exceed ``max_sessions``); a closed tab's session cancels its
+    diagnosis and removes its folder; :meth:`stop` closes every session, and at start the
+    folders that dead servers of this user left in the temp directory are swept.
+    """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = 12) -> None:
         self.max_sessions = max_sessions
+        sweep_stale_folders()
         self.server = viser.ViserServer(host=host, port=port, label="pneumatic-lab", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
         self.urdf = yourdfpy.URDF.load(DEFAULT_URDF)
         self.lessons = discover_lessons()
         self.sessions: dict[int, SessionView] = {}
+        self._seating: set[int] = set()  #: clients whose seat is taken, their session being built
+        self._left: set[int] = set()  #: of those, the ones that closed meanwhile
         self._lock = threading.Lock()
         self._running = True
         self.summary_every_s = SUMMARY_EVERY_S
@@ -452,21 +469,36 @@ class LabServer:
         self.thread.start()
 
     def _connect(self, client: viser.ClientHandle) -> None:
+        cid = client.client_id
         with self._lock:
-            full = len(self.sessions) >= self.max_sessions
-        if full:
+            seated = self._running and len(self.sessions) + len(self._seating) < self.max_sessions
+            if seated:
+                self._seating.add(cid)
+        if not seated:
             client.gui.add_markdown(
                 f"**The lab is full** (all {self.max_sessions} seats are taken). Please try again in a few minutes."
             )
             client.add_notification("The lab is full", "Every seat is taken; please try again shortly.", color="yellow")
             return
-        view = SessionView(client, self.urdf, self.lessons)
-        with self._lock:
-            self.sessions[client.client_id] = view
+        view = None
+        try:
+            guard_values(client, lambda why: client.add_notification("Value refused", why, color="red", auto_close_seconds=5.0))
+            view = SessionView(client, self.urdf, self.lessons)
+        finally:
+            with self._lock:
+                self._seating.discard(cid)
+                gone = cid in self._left or not self._running
+                self._left.discard(cid)
+                if view is not None and not gone:
+                    self.sessions[cid] = view
+        if view is not None and gone:
+            view.diagnose.close()
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             view = self.sessions.pop(client.client_id, None)
+            if client.client_id in self._seating:
+                self._left.add(client.client_id)
         if view is not None:
             view.diagnose.close()
 
@@ -531,7 +563,13 @@ class LabServer:
         return wall, cpu, rss_mb
 
     def stop(self) -> None:
-        self._running = False
+        """Stop the loop and the server; every session's diagnosis is cancelled and its folder removed."""
+        with self._lock:
+            self._running = False
+            views = list(self.sessions.values())
+            self.sessions.clear()
+        for view in views:
+            view.diagnose.close()
         self.thread.join(timeout=2.0)
         self.server.stop()
 
@@ -553,14 +591,18 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--max-sessions {args.max_sessions}: must be at least 1")
     if not args.summary_every > 0:
         ap.error(f"--summary-every {args.summary_every}: must be positive")
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
     lab = LabServer(args.host, args.port, args.max_sessions)
     lab.summary_every_s = args.summary_every
-    shown = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
-    print(f"pneumatic-lab dashboard at http://{shown}:{args.port} (bound to {args.host}); Ctrl-C stops it", flush=True)
+    host = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
+    port = lab.server.get_port()  # viser moves to the next free port when this one is taken
+    print(f"pneumatic-lab dashboard at http://{host}:{port} (bound to {args.host}); Ctrl-C stops it", flush=True)
     try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
+        while not stop.wait(1.0):
+            pass
+    finally:
         lab.stop()
     return 0
 

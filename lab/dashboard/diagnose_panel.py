@@ -7,23 +7,40 @@ from __future__ import annotations
 
 import base64
 import io
+import os
 import random
 import re
 import shutil
 import tempfile
 import threading
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
+from lab.dashboard.intake import MAX_UPLOAD_BYTES, guard_uploads
 from lab.errors import LabError
 from lab.sim.mystery import draw_mystery
 
-MAX_UPLOAD_BYTES = 20_000_000  #: per file (a 40 s, 500 Hz run is about 6 MB)
-MAX_RUNS = 12
+MAX_RUNS = 12  #: runs (CSV files) a session holds at once
+MAX_SESSION_FILES = 2 * MAX_RUNS  #: files on disk per session, whatever their names (a run is a CSV + its JSON)
+MAX_SESSION_BYTES = 100_000_000  #: bytes on disk per session (12 runs of 40 s at 500 Hz are about 72 MB)
+MAX_ZIP_ENTRIES = 2 * MAX_RUNS  #: entries of one zip, counted from its end record before anything is read
+MAX_ZIP_BYTES = MAX_SESSION_BYTES  #: bytes one zip may unpack to, counted as it is read
+FOLDER_PREFIX = f"lab-diagnose-{os.getpid()}-"  #: this server's session folders in the temp directory
+_CHUNK = 1 << 16
 _FIGURE = re.compile(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)" alt="([^"]*)"')
 _NAME = re.compile(r"^[A-Za-z0-9_.\- ]{1,120}$")
+_OURS = re.compile(r"lab-diagnose-(\d+)-")
+
+
+class Refused(Exception):
+    """An upload or a file that the session does not keep (the message says why, in one line)."""
+
+
+class _Cancelled(BaseException):
+    """Raised inside a diagnosis of a closed session (a BaseException: no ``except Exception`` stops it)."""
 
 
 def report_figures(html: str) -> list[tuple[bytes, str]]:
@@ -31,20 +48,56 @@ def report_figures(html: str) -> list[tuple[bytes, str]]:
     return [(base64.b64decode(data), caption) for data, caption in _FIGURE.findall(html)]
 
 
+def sweep_stale_folders() -> list[Path]:
+    """Remove the session folders that servers of this user, no longer running, left behind."""
+    removed = []
+    for entry in Path(tempfile.gettempdir()).glob("lab-diagnose-*"):
+        m = _OURS.match(entry.name)
+        try:
+            if not m or not entry.is_dir() or entry.is_symlink() or entry.stat().st_uid != os.getuid():
+                continue
+            os.kill(int(m.group(1)), 0)  # still running: not stale
+        except ProcessLookupError:
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+        except (OSError, OverflowError):
+            continue
+    return removed
+
+
+def _zip_entries(data: bytes) -> int | None:
+    """The entry count a zip's end-of-central-directory record declares (None: no record)."""
+    end = data.rfind(b"PK\x05\x06", max(0, len(data) - 65557))
+    if end < 0 or len(data) < end + 22:
+        return None
+    return int.from_bytes(data[end + 10 : end + 12], "little")
+
+
 class DiagnosePanel:
-    """Built inside a tab of a :class:`~lab.dashboard.app.SessionView`."""
+    """Built inside a tab of a :class:`~lab.dashboard.app.SessionView`.
+
+    The session's folder holds ``runs/`` (what the student uploaded or added, within the
+    limits above) and ``out/`` (the last diagnosis); :meth:`close` cancels a diagnosis under
+    way and removes the folder.
+    """
 
     def __init__(self, view) -> None:
         self.view = view
         gui = view.client.gui
-        self.folder = Path(tempfile.mkdtemp(prefix="lab-diagnose-"))
+        self.folder = Path(tempfile.mkdtemp(prefix=FOLDER_PREFIX))
+        self.runs_dir = self.folder / "runs"
+        self.runs_dir.mkdir()
         self.busy = False
+        self.closed = False
+        self._files_lock = threading.Lock()
         gui.add_markdown(
             "Upload runs in LOG_FORMAT.md (each CSV with its JSON sidecar, or a zip as *Record* downloads), "
-            "or use this session's recording; then **Diagnose**. Limits: 20 MB a file, 12 runs."
+            f"or use this session's recording; then **Diagnose**. Limits: {MAX_UPLOAD_BYTES / 1e6:.0f} MB an upload, "
+            f"{MAX_RUNS} runs, {MAX_SESSION_BYTES / 1e6:.0f} MB in all."
         )
         self.upload = gui.add_upload_button("Upload a run (CSV, JSON or zip)", mime_type="*/*")
         self.upload.on_upload(lambda _: self._on_upload())
+        guard_uploads(view.client, self._refuse)
         gui.add_button("Add this session's recording").on_click(lambda _: self.add_recording())
         gui.add_button("Clear the runs").on_click(lambda _: self.clear())
         self.files = gui.add_markdown("*No runs yet.*")
@@ -65,7 +118,7 @@ class DiagnosePanel:
     # --- runs -------------------------------------------------------------------------------
 
     def runs(self) -> list[Path]:
-        return sorted(self.folder.glob("*.csv"))
+        return sorted(self.runs_dir.glob("*.csv"))
 
     def _show_files(self) -> None:
         runs = self.runs()
@@ -75,47 +128,117 @@ class DiagnosePanel:
         self.view.client.add_notification("File refused", why, color="red", auto_close_seconds=8.0)
 
     def add_file(self, name: str, content: bytes) -> None:
-        """Keep one uploaded file (a CSV, a JSON sidecar, or a zip of them); refusals are notified."""
+        """Keep one uploaded file (a CSV, a JSON sidecar, or a zip of them); a refusal is notified
+        once and keeps nothing of that upload."""
+        try:
+            with self._files_lock:
+                if Path(name).suffix.lower() == ".zip":
+                    self._add_zip(Path(name).name, content)
+                else:
+                    self._add_files([self._checked_name(name)], [content])
+        except Refused as e:
+            self._refuse(str(e))
+        self._show_files()
+
+    @staticmethod
+    def _checked_name(name: str) -> str:
+        """The file name to keep (its suffix in lower case), or Refused."""
         name = Path(name).name
         if not _NAME.match(name):
-            return self._refuse(f"{name!r}: use letters, digits, '_', '-', '.' in file names")
+            raise Refused(f"{name[:40]!r}: use letters, digits, '_', '-', '.' in file names")
+        stem, suffix = Path(name).stem, Path(name).suffix.lower()
+        if suffix not in (".csv", ".json"):
+            raise Refused(f"{name}: expected a .csv run, its .json sidecar, or a .zip of them")
+        return stem + suffix
+
+    def _room(self, names: list[str], sizes: list[int]) -> None:
+        """Refused unless the runs folder can take these files (replacing ones of the same name)."""
+        on_disk = {p.name: p.stat().st_size for p in self.runs_dir.iterdir()}
+        after = {**on_disk, **dict(zip(names, sizes))}
+        if len(after) > MAX_SESSION_FILES:
+            raise Refused(f"at most {MAX_SESSION_FILES} files ({MAX_RUNS} runs) at once; clear some first")
+        if sum(1 for n in after if n.endswith(".csv")) > MAX_RUNS:
+            raise Refused(f"at most {MAX_RUNS} runs at once; clear some first")
+        if sum(after.values()) > MAX_SESSION_BYTES:
+            raise Refused(f"the runs would take more than {MAX_SESSION_BYTES / 1e6:.0f} MB; clear some first")
+
+    def _add_files(self, names: list[str], contents: list[bytes]) -> None:
+        for name, content in zip(names, contents):
+            if len(content) > MAX_UPLOAD_BYTES:
+                raise Refused(f"{name}: {len(content) / 1e6:.1f} MB is over the {MAX_UPLOAD_BYTES / 1e6:.0f} MB limit")
+        self._room(names, [len(c) for c in contents])
+        for name, content in zip(names, contents):
+            temp = self.runs_dir / f".{name}.part"
+            temp.write_bytes(content)
+            os.replace(temp, self.runs_dir / name)
+
+    def _add_zip(self, name: str, content: bytes) -> None:
+        """Unpack a zip's CSV and JSON entries as a stream, stopping at the caps; all or nothing."""
         if len(content) > MAX_UPLOAD_BYTES:
-            return self._refuse(f"{name}: {len(content) / 1e6:.1f} MB is over the {MAX_UPLOAD_BYTES / 1e6:.0f} MB limit")
-        suffix = Path(name).suffix.lower()
-        if suffix == ".zip":
-            try:
-                with zipfile.ZipFile(io.BytesIO(content)) as z:
-                    members = [m for m in z.infolist() if Path(m.filename).suffix.lower() in (".csv", ".json")]
-                    if sum(m.file_size for m in members) > 5 * MAX_UPLOAD_BYTES:
-                        return self._refuse(f"{name}: the zip unpacks to more than {5 * MAX_UPLOAD_BYTES / 1e6:.0f} MB")
-                    for m in members:
-                        self.add_file(Path(m.filename).name, z.read(m))
-            except zipfile.BadZipFile:
-                return self._refuse(f"{name}: not a zip file")
-        elif suffix in (".csv", ".json"):
-            if suffix == ".csv" and len(self.runs()) >= MAX_RUNS and not (self.folder / name).exists():
-                return self._refuse(f"{name}: at most {MAX_RUNS} runs at once; clear some first")
-            (self.folder / name).write_bytes(content)
-        else:
-            return self._refuse(f"{name}: expected a .csv run, its .json sidecar, or a .zip of them")
-        self._show_files()
+            raise Refused(f"{name}: {len(content) / 1e6:.1f} MB is over the {MAX_UPLOAD_BYTES / 1e6:.0f} MB limit")
+        entries = _zip_entries(content)
+        if entries is None:
+            raise Refused(f"{name}: not a zip file")
+        if entries > MAX_ZIP_ENTRIES:
+            raise Refused(f"{name}: {entries} entries, at most {MAX_ZIP_ENTRIES} ({MAX_RUNS} runs with their sidecars)")
+        room = min(MAX_ZIP_BYTES, MAX_SESSION_BYTES - sum(p.stat().st_size for p in self.runs_dir.iterdir()))
+        staging = Path(tempfile.mkdtemp(prefix=".unzip-", dir=self.folder))
+        try:
+            names, total = [], 0
+            with zipfile.ZipFile(io.BytesIO(content)) as z:
+                for m in z.infolist():
+                    if m.is_dir() or Path(m.filename).suffix.lower() not in (".csv", ".json"):
+                        continue
+                    kept = self._checked_name(m.filename)
+                    size = 0
+                    with z.open(m) as src, open(staging / kept, "wb") as dst:
+                        while chunk := src.read(_CHUNK):
+                            size += len(chunk)
+                            total += len(chunk)
+                            if size > MAX_UPLOAD_BYTES:
+                                raise Refused(f"{name}: {kept} unpacks to more than {MAX_UPLOAD_BYTES / 1e6:.0f} MB")
+                            if total > room:
+                                raise Refused(f"{name}: unpacks to more than the {room / 1e6:.0f} MB this session has room for")
+                            dst.write(chunk)
+                    if kept not in names:
+                        names.append(kept)
+            self._room(names, [(staging / n).stat().st_size for n in names])
+            for n in names:
+                os.replace(staging / n, self.runs_dir / n)
+        except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError, ValueError) as e:
+            raise Refused(f"{name}: not a readable zip ({str(e)[:80]})") from None
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
 
     def _on_upload(self) -> None:
         f = self.upload.value
         self.add_file(f.name, f.content)
 
     def add_recording(self) -> None:
-        data = self.view.recording_zip()
-        n = len(self.runs())
-        with zipfile.ZipFile(io.BytesIO(data)) as z:
-            for m in z.infolist():
-                stem, suffix = Path(m.filename).stem, Path(m.filename).suffix
-                (self.folder / f"session{n}_{stem}{suffix}").write_bytes(z.read(m))
+        """Add the session's recording as runs ``session<n>_<channel>``, within the same limits."""
+        try:
+            data = self.view.recording_zip()
+        except ValueError as e:
+            return self._refuse(str(e))
+        try:
+            with self._files_lock, zipfile.ZipFile(io.BytesIO(data)) as z:
+                n = len(self.runs())
+                members = z.infolist()
+                self._add_files(
+                    [f"session{n}_{Path(m.filename).stem}{Path(m.filename).suffix}" for m in members],
+                    [z.read(m) for m in members],  # written by the engine: its sizes are true
+                )
+        except Refused as e:
+            self._refuse(str(e))
         self._show_files()
 
     def clear(self) -> None:
-        for p in self.folder.iterdir():
-            p.unlink()
+        if self.busy:
+            return self._refuse("a diagnosis is running; clear the runs when it is done")
+        with self._files_lock:
+            shutil.rmtree(self.runs_dir, ignore_errors=True)
+            shutil.rmtree(self.folder / "out", ignore_errors=True)
+            self.runs_dir.mkdir(parents=True, exist_ok=True)
         self._show_files()
         self.result.content = self.progress.content = ""
 
@@ -123,7 +246,7 @@ class DiagnosePanel:
 
     def start(self) -> None:
         runs = self.runs()
-        if self.busy:
+        if self.busy or self.closed:
             return
         if not runs:
             return self._refuse("upload a run first (or add this session's recording)")
@@ -131,12 +254,22 @@ class DiagnosePanel:
         self.go.disabled = True
         threading.Thread(target=self._work, args=(runs,), name="lab-diagnose", daemon=True).start()
 
+    def _say(self, msg: str) -> None:
+        """The diagnosis's progress; where a closed session's diagnosis stops."""
+        if self.closed:
+            raise _Cancelled
+        self.progress.content = f"*{msg}*"
+
     def _work(self, runs: list[Path]) -> None:
         from lab.diagnosis.core import diagnose
 
         out = self.folder / "out"
         try:
-            result = diagnose(runs, out_dir=out, progress=lambda msg: setattr(self.progress, "content", f"*{msg}*"))
+            result = diagnose(runs, out_dir=out, progress=self._say)
+            if self.closed:
+                raise _Cancelled
+        except _Cancelled:
+            pass
         except (LabError, ValueError) as e:
             self.progress.content = ""
             self._refuse(str(e).splitlines()[0])
@@ -150,6 +283,8 @@ class DiagnosePanel:
         finally:
             self.busy = False
             self.go.disabled = False
+            if self.closed:  # closed meanwhile: what the diagnosis wrote goes too
+                shutil.rmtree(self.folder, ignore_errors=True)
 
     def show(self, result: dict, out: Path) -> None:
         v = result["verdict"]
@@ -195,4 +330,6 @@ class DiagnosePanel:
         self.mystery_text.content = "*No mystery plant running.*" if seed < 0 else f"**{draw_mystery(seed).reveal()}**"
 
     def close(self) -> None:
+        """The session ended: cancel a diagnosis under way (at its next step) and remove the folder."""
+        self.closed = True
         shutil.rmtree(self.folder, ignore_errors=True)

@@ -80,8 +80,10 @@ class Channel:
     def series(self, name: str) -> np.ndarray:
         return self.display_array()[:, self.index[name]]
 
-    def columns(self) -> dict[str, np.ndarray]:
-        data = np.array(self.record)
+    def columns(self, n_rows: int | None = None) -> dict[str, np.ndarray]:
+        """The record as run columns: its last ``n_rows`` rows (all by default), ``t`` from 0."""
+        rows = self.record if n_rows is None else list(self.record)[-n_rows:]
+        data = np.array(rows)
         cols = {n: np.ascontiguousarray(data[:, k]) for n, k in self.index.items()}
         if not self.sim.has_table:
             for n in ("fx", "fy", "fz"):
@@ -108,7 +110,7 @@ class Engine:
         return PlantSettings(
             p_supply_pa=s.p_supply_pa,
             valve_dynamics=s.valve_dynamics,
-            current_limit_ma=10.0 if s.current_limit else 9.9999,
+            current_limit_ma=s.driver_limit_ma,
             friction=s.friction,
             effects=(draw_mystery(s.mystery_seed).spec,) if s.mystery_seed >= 0 else (),
         )
@@ -299,15 +301,17 @@ class Engine:
             "estimate": est,
         }
 
-    def recording_zip(self) -> bytes:
-        """The recorded seconds of every channel as LOG_FORMAT.md runs (CSV + JSON) in one zip."""
+    def recording_zip(self, seconds: float = RECORD_SECONDS) -> bytes:
+        """The last ``seconds`` recorded of every channel as LOG_FORMAT.md runs (CSV + JSON) in one
+        zip; the record itself is left whole."""
+        n_rows = max(2, int(seconds * self.rate_hz))
         buf = io.BytesIO()
         with tempfile.TemporaryDirectory() as d, zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
             for ch in self.channels:
                 if len(ch.record) < 2:
                     continue
                 path = Path(d) / f"{ch.name}.csv"
-                write_run(path, ch.columns(), ch.meta)
+                write_run(path, ch.columns(n_rows), ch.meta)
                 z.write(path, path.name)
                 z.write(path.with_suffix(".json"), path.with_suffix(".json").name)
         return buf.getvalue()

@@ -29,7 +29,7 @@ PLOT_HZ = 12.0  #: plots are redrawn at most this often [Hz]
 PLOT_STRIDE = 2  #: plots carry every 2nd display row: 250 points for the 5 s window at 100 Hz
 BUSY_HIGH, BUSY_LOW = 0.75, 0.5  #: the loop's busy fraction above which the rate drops, below which it climbs
 LAG_S = 0.1  #: a loop pass that works longer than this lowers the rate at once (the simulations step in lumps)
-P_ATM_PA, P_FULL_PA = 101325.0, 790825.0  #: a bar is empty at atmosphere and BAR_FULL_M tall at 100 psig
+P_ATM_PA, P_FULL_PA = 101325.0, 790825.0  #: a bar is empty at atmosphere and BAR_FULL_M tall at the supply (100 psig)
 BAR_FULL_M, BAR_MIN_M, BAR_SIDE_M = 0.3, 0.002, 0.03
 
 
@@ -101,18 +101,18 @@ class PressureBars:
         )
 
     @staticmethod
-    def heights_m(p_pa) -> np.ndarray:
-        return np.maximum(BAR_MIN_M, BAR_FULL_M * (np.asarray(p_pa, dtype=float) - P_ATM_PA) / (P_FULL_PA - P_ATM_PA))
+    def heights_m(p_pa, p_supply_pa: float = P_FULL_PA) -> np.ndarray:
+        return np.maximum(BAR_MIN_M, BAR_FULL_M * (np.asarray(p_pa, dtype=float) - P_ATM_PA) / (p_supply_pa - P_ATM_PA))
 
     @classmethod
-    def scales(cls, p_pa) -> np.ndarray:
+    def scales(cls, p_pa, p_supply_pa: float = P_FULL_PA) -> np.ndarray:
         """Per-instance (x, y, z) scales for pressures ordered (pa1, pb1, pa2, pb2, pa3, pb3) [Pa abs]."""
         s = np.ones((6, 3), dtype=np.float32)
-        s[:, 2] = cls.heights_m(p_pa)
+        s[:, 2] = cls.heights_m(p_pa, p_supply_pa)
         return s
 
-    def show(self, p_pa) -> None:
-        self.handle.batched_scales = self.scales(p_pa)
+    def show(self, p_pa, p_supply_pa: float = P_FULL_PA) -> None:
+        self.handle.batched_scales = self.scales(p_pa, p_supply_pa)
 
 
 class Pace:

@@ -30,7 +30,7 @@ class Settings:
     p_supply_pa: float = 790825.0
     force_n: float = 50.0
     valve_dynamics: bool = True
-    current_limit: bool = True
+    driver_limit_ma: float = 10.0  #: the valve driver's saturation: the valve sees at most ±this current [mA]
     friction: bool = True
     speed: float = 1.0
     seed: int = 0
@@ -47,14 +47,17 @@ RANGES = {
     "omega_rad_s": (1.0, 40.0),
     "lambda_per_s": (0.5, 30.0),
     "p_supply_pa": (3.0e5, 7.90825e5),
+    "driver_limit_ma": (2.0, 10.0),
     "force_n": (0.0, 240.0),
     "speed": (0.1, 2.0),
     "seed": (0, 2**31 - 1),
     "mystery_seed": (-1, 2**31 - 1),
 }
 INTEGER_SETTINGS = ("joint", "seed", "mystery_seed")
+SWITCHES = ("valve_dynamics", "friction")
+SHOWN_CHARS = 40  #: a refused value is quoted up to this many characters
 #: Settings that rebuild the plants when they change (the rest apply live).
-REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "current_limit", "friction", "seed", "mystery_seed")
+REBUILD = ("mode", "outer", "joint", "p_supply_pa", "valve_dynamics", "driver_limit_ma", "friction", "seed", "mystery_seed")
 
 PRESETS = {
     "Fig. 4 at 1 Hz": {
@@ -71,7 +74,7 @@ PRESETS = {
         "k_tau_per_s": 40.0,
         "kp_ma_per_nm": 1.5,
     },
-    "Ideal valve, 5 Hz": {"mode": "torque_sine", "frequency_hz": 5.0, "valve_dynamics": False, "current_limit": False},
+    "Ideal valve, 5 Hz": {"mode": "torque_sine", "frequency_hz": 5.0, "valve_dynamics": False},
     "Five poses, Slotine-Li": {"mode": "trajectory", "outer": "slotine_li"},
     "Five poses, computed torque": {"mode": "trajectory", "outer": "computed_torque"},
     "Press 50 N": {"mode": "hybrid_force", "force_n": 50.0},
@@ -79,23 +82,35 @@ PRESETS = {
 }
 
 
+def shown(value) -> str:
+    """``repr(value)`` cut to :data:`SHOWN_CHARS` characters (a page can send megabytes)."""
+    if isinstance(value, (str, bytes)) and len(value) > SHOWN_CHARS:
+        return repr(value[:SHOWN_CHARS]) + "..."
+    text = repr(value)
+    return text if len(text) <= SHOWN_CHARS + 2 else text[:SHOWN_CHARS] + "..."
+
+
 def checked(s: Settings, **changes) -> Settings:
-    """``s`` with ``changes``, each range-checked; raises ValueError naming the field."""
+    """``s`` with ``changes``, each type- and range-checked; raises ValueError naming the field
+    and quoting the value at most :data:`SHOWN_CHARS` characters long."""
     for key, value in changes.items():
         if key not in Settings.__dataclass_fields__:
-            raise ValueError(f"unknown setting {key!r}")
+            raise ValueError(f"unknown setting {shown(key)}")
         if key in RANGES:
             lo, hi = RANGES[key]
             if not (
-                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and lo <= value <= hi
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and (isinstance(value, int) or math.isfinite(value))
+                and lo <= value <= hi
             ):
-                raise ValueError(f"{key} = {value!r} outside {lo}..{hi}")
+                raise ValueError(f"{key} = {shown(value)} outside {lo}..{hi}")
             if key in INTEGER_SETTINGS and not isinstance(value, int):
-                raise ValueError(f"{key} = {value!r}: a whole number")
+                raise ValueError(f"{key} = {shown(value)}: a whole number")
         elif key == "mode" and value not in MODES:
-            raise ValueError(f"mode = {value!r}: one of {', '.join(MODES)}")
+            raise ValueError(f"mode = {shown(value)}: one of {', '.join(MODES)}")
         elif key == "outer" and value not in OUTER:
-            raise ValueError(f"outer = {value!r}: one of {', '.join(OUTER)}")
-        elif key in ("valve_dynamics", "current_limit", "friction") and not isinstance(value, bool):
-            raise ValueError(f"{key} = {value!r}: true or false")
+            raise ValueError(f"outer = {shown(value)}: one of {', '.join(OUTER)}")
+        elif key in SWITCHES and not isinstance(value, bool):
+            raise ValueError(f"{key} = {shown(value)}: true or false")
     return replace(s, **changes)
