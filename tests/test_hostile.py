@@ -1,0 +1,414 @@
+"""A careless or hostile browser against the class server (issue 13): real websocket clients.
+
+Each test drives the server the way a tampered page could, through viser's own protocol
+(``FakeBrowser`` of test_dashboard_server.py): uploads are sent as the ``FileTransferStartUpload``
++ ``FileTransferPart`` messages a browser sends, values as ``GuiUpdateMessage``. Each one failed
+on the main branch before the hardening and passes after it.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tracemalloc
+import uuid
+import zipfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_dashboard_server import FakeBrowser, _free_port, _wait, detached, session
+
+from lab.dashboard import diagnose_panel as dp
+from lab.dashboard.app import BAR_HEIGHT_M, LabServer
+from lab.dashboard.engine import Engine
+from lab.dashboard.intake import MAX_SESSION_UPLOAD_BYTES, MAX_UPLOAD_BYTES
+from lab.dashboard.settings import RANGES, Settings
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def lab():
+    server = LabServer(port=_free_port(), max_sessions=8)
+    yield server
+    server.stop()
+
+
+def notices(browser: FakeBrowser, title: str) -> list[str]:
+    """Bodies of the notifications with this title that the browser received."""
+    with browser._lock:
+        return [
+            m["props"]["body"]
+            for m in browser.received
+            if m["type"] == "NotificationShowMessage" and m["props"]["title"] == title
+        ]
+
+
+def upload(browser: FakeBrowser, view, name: str, data: bytes, part_bytes: int = 1 << 20, size_bytes=None, part_count=None):
+    """What the page sends for a file picked in the upload button; returns the transfer id."""
+    button = view.diagnose.upload._impl.uuid
+    tid = uuid.uuid4().hex
+    n = part_count if part_count is not None else -(-len(data) // part_bytes)
+    browser.send(
+        {
+            "type": "FileTransferStartUpload",
+            "source_component_uuid": button,
+            "transfer_uuid": tid,
+            "filename": name,
+            "mime_type": "application/octet-stream",
+            "part_count": n,
+            "size_bytes": len(data) if size_bytes is None else size_bytes,
+        }
+    )
+    for k in range(-(-len(data) // part_bytes)):
+        browser.send(
+            {
+                "type": "FileTransferPart",
+                "source_component_uuid": button,
+                "transfer_uuid": tid,
+                "part_index": k,
+                "content": data[k * part_bytes : (k + 1) * part_bytes],
+            }
+        )
+    return tid
+
+
+def put(browser: FakeBrowser, view, name: str, data: bytes) -> None:
+    """Upload one file and wait until the session kept or refused it (the page sends one at a time)."""
+    before = len(files_of(view)) + len(notices(browser, "File refused"))
+    upload(browser, view, name, data)
+    _wait(lambda: len(files_of(view)) + len(notices(browser, "File refused")) > before, 20.0, f"{name} kept or refused")
+
+
+def files_of(view) -> list[str]:
+    """Every file in the session's folder, whatever its name or depth."""
+    return sorted(str(p.relative_to(view.diagnose.folder)) for p in view.diagnose.folder.rglob("*") if p.is_file())
+
+
+def recording(seconds_ticks: int = 600) -> dict[str, bytes]:
+    """A session's recording (CSV + JSON of both torque channels), name -> bytes."""
+    e = Engine()
+    e.advance(seconds_ticks)
+    with zipfile.ZipFile(io.BytesIO(e.recording_zip())) as z:
+        return {n: z.read(n) for n in z.namelist()}
+
+
+def zipped(files: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in files.items():
+            z.writestr(name, data)
+    return buf.getvalue()
+
+
+def lying_zip(real_bytes: int, declared: int = 1000) -> bytes:
+    """A zip with one ``run.csv`` that declares ``declared`` bytes and inflates to ``real_bytes``."""
+    comp = zlib.compressobj(9, zlib.DEFLATED, -15)
+    chunk = b"0" * (1 << 20)
+    body = b"".join(comp.compress(chunk) for _ in range(real_bytes >> 20)) + comp.flush()
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("run.csv", b"t")  # a placeholder entry, patched below
+    data = bytearray(buf.getvalue())
+    local = data.index(b"PK\x03\x04")
+    name_len, extra_len = (int.from_bytes(data[local + k : local + k + 2], "little") for k in (26, 28))
+    start = local + 30 + name_len + extra_len
+    old_comp = int.from_bytes(data[local + 18 : local + 22], "little")
+    data[start : start + old_comp] = body
+    for header, size_at in ((local, 18), (data.index(b"PK\x01\x02"), 20)):
+        data[header + size_at : header + size_at + 4] = len(body).to_bytes(4, "little")  # compressed: true
+        data[header + size_at + 4 : header + size_at + 8] = declared.to_bytes(4, "little")  # uncompressed: a lie
+    central = data.index(b"PK\x01\x02")
+    end = data.index(b"PK\x05\x06")
+    data[end + 16 : end + 20] = central.to_bytes(4, "little")  # the directory moved with the body
+    return bytes(data)
+
+
+# --- item 2: a zip's declared sizes ---------------------------------------------------------------
+
+
+def test_a_zip_that_lies_about_its_size_is_read_as_a_stream_and_refused(lab):
+    bomb = lying_zip(120 << 20)  # 120 MB of zeros in a ~120 kB zip that says 1000 bytes
+    assert len(bomb) < 1_000_000
+    with session(lab) as (browser, view):
+        tracemalloc.start()
+        try:
+            upload(browser, view, "bomb.zip", bomb)
+            _wait(lambda: notices(browser, "File refused"), 20.0, "the refusal")
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        assert peak < 40e6, f"unpacking the zip allocated {peak / 1e6:.0f} MB"
+        assert files_of(view) == []
+
+
+# --- item 3: what one session may put on disk ------------------------------------------------------
+
+
+def test_a_zip_of_ten_thousand_files_is_refused_whole_with_one_notice(lab):
+    many = zipped({f"s{k}.json": b"{}" for k in range(10_000)})
+    with session(lab) as (browser, view):
+        upload(browser, view, "many.zip", many)
+        _wait(lambda: notices(browser, "File refused"), 20.0, "the refusal")
+        time.sleep(1.0)
+        assert files_of(view) == []
+        assert len(notices(browser, "File refused")) == 1
+        assert "10000 entries" in notices(browser, "File refused")[0]
+
+
+def test_every_file_counts_whatever_its_name_and_the_recording_too(lab):
+    rec = recording(200)
+    csv, side = rec["nonlinear.csv"], rec["nonlinear.json"]
+    with session(lab) as (browser, view):
+        for k in range(dp.MAX_RUNS + 3):  # upper-case suffixes used to escape the run count
+            put(browser, view, f"run{k}.CSV", csv)
+        assert len(view.diagnose.runs()) == dp.MAX_RUNS and len(files_of(view)) == dp.MAX_RUNS
+        assert len(notices(browser, "File refused")) == 3
+        for k in range(dp.MAX_SESSION_FILES):  # sidecars used not to count at all
+            put(browser, view, f"side{k}.json", side)
+        assert len(files_of(view)) == dp.MAX_SESSION_FILES
+        with view.lock:
+            view.engine.advance(100)
+        before = len(notices(browser, "File refused"))
+        view.diagnose.add_recording()  # used to skip the limits
+        assert len(files_of(view)) == dp.MAX_SESSION_FILES
+        _wait(lambda: len(notices(browser, "File refused")) > before, 5.0, "the recording's refusal")
+
+
+def test_the_bytes_on_disk_per_session_are_capped():
+    big = b"t," + b"0" * (dp.MAX_SESSION_BYTES // 6)
+    with tempfile.TemporaryDirectory() as d:
+        panel = dp.DiagnosePanel.__new__(dp.DiagnosePanel)
+        panel.folder = Path(d)
+        panel.runs_dir = panel.folder / "runs"
+        panel.runs_dir.mkdir()
+        refused = []
+        panel._refuse, panel._show_files = refused.append, lambda: None
+        panel._files_lock = threading.Lock()
+        for k in range(8):
+            panel.add_file(f"big{k}.csv", big[: MAX_UPLOAD_BYTES - 1])
+        total = sum(p.stat().st_size for p in panel.runs_dir.iterdir())
+        assert total <= dp.MAX_SESSION_BYTES and refused and "MB" in refused[-1]
+
+
+# --- item 4: seats ---------------------------------------------------------------------------------
+
+
+def test_six_tabs_connecting_at_once_get_exactly_the_two_seats():
+    capped = LabServer(port=_free_port(), max_sessions=2)
+    browsers: list[FakeBrowser] = []
+    try:
+        threads = [threading.Thread(target=lambda: browsers.append(FakeBrowser(capped.server.get_port()))) for _ in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        _wait(lambda: sum("The lab is full" in b.notifications() for b in browsers) == 4, 30.0, "four tabs told the lab is full")
+        time.sleep(1.0)
+        assert len(capped.sessions) == 2
+    finally:
+        for b in browsers:
+            b.close()
+        capped.stop()
+
+
+# --- item 5: bytes in flight -----------------------------------------------------------------------
+
+
+def test_an_upload_is_refused_from_its_declared_size_before_any_part_is_held(lab):
+    with session(lab) as (browser, view):
+        states = view.client.gui._current_file_upload_states
+        upload(browser, view, "huge.zip", b"\0" * (8 << 20), size_bytes=1_500_000_000, part_count=1500)
+        _wait(lambda: notices(browser, "File refused"), 10.0, "the refusal")
+        time.sleep(0.5)
+        assert states == {}, "viser still buffers the refused upload"
+        assert "1500.0 MB" in notices(browser, "File refused")[0]
+
+
+def test_parts_beyond_the_declared_size_drop_the_upload(lab):
+    with session(lab) as (browser, view):
+        states = view.client.gui._current_file_upload_states
+        upload(browser, view, "liar.csv", b"1" * (12 << 20), part_bytes=4 << 20, size_bytes=1 << 20, part_count=3)
+        _wait(lambda: notices(browser, "File refused"), 10.0, "the refusal")
+        time.sleep(0.5)
+        assert states == {}
+        assert files_of(view) == []
+
+
+def test_unfinished_uploads_per_session_are_capped(lab):
+    with session(lab) as (browser, view):
+        states = view.client.gui._current_file_upload_states
+        for k in range(5):  # each declares the largest upload and sends only its first part
+            upload(browser, view, f"slow{k}.csv", b"1" * (1 << 20), size_bytes=MAX_UPLOAD_BYTES, part_count=20)
+        _wait(lambda: len(notices(browser, "File refused")) >= 3, 10.0, "the refusals")
+        held = sum(s["total_bytes"] for s in states.values() if s["client_id"] == view.client.client_id)
+        assert held <= MAX_SESSION_UPLOAD_BYTES and len(states) == 2
+
+
+# --- items 6 and 7: diagnosis, clear, close, shutdown ------------------------------------------------
+
+
+def _diagnosable(browser, view) -> None:
+    for name, data in recording(1500).items():
+        put(browser, view, name, data)
+    _wait(lambda: len(view.diagnose.runs()) == 2, 20.0, "the runs to arrive")
+
+
+def test_clear_the_runs_after_a_diagnosis(lab):
+    with session(lab) as (browser, view):
+        _diagnosable(browser, view)
+        view.diagnose.start()
+        _wait(lambda: view.diagnose.progress.content == "*done*", 120.0, "the diagnosis")
+        _wait(lambda: not view.diagnose.busy, 10.0, "the diagnosis to end")
+        view.diagnose.clear()
+        assert view.diagnose.runs() == [] and files_of(view) == []
+        assert view.diagnose.files.content == "*No runs yet.*"
+        _diagnosable(browser, view)  # and the session carries on
+        assert len(files_of(view)) == 4
+
+
+def test_a_closed_tab_cancels_its_diagnosis_and_its_folder_stays_gone(lab):
+    with session(lab) as (browser, view):
+        _diagnosable(browser, view)
+        folder = view.diagnose.folder
+        view.diagnose.start()
+        _wait(lambda: view.diagnose.progress.content.startswith("*candidate"), 60.0, "the diagnosis to be under way")
+    _wait(lambda: not view.diagnose.busy, 10.0, "the cancelled diagnosis to stop")
+    time.sleep(0.5)
+    assert not folder.exists()
+    assert view.engine.last_diagnosis is None
+
+
+def test_sigterm_removes_the_folders_and_the_banner_names_the_bound_port(tmp_path):
+    stale = tmp_path / "lab-diagnose-999999999-old"  # a pid no process has: a dead server's folder
+    (stale / "runs").mkdir(parents=True)
+    (stale / "runs" / "x.csv").write_text("t\n")
+    alive = tmp_path / f"lab-diagnose-{os.getpid()}-mine"  # a running process's: kept
+    alive.mkdir()
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    asked = taken.getsockname()[1]
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    proc = subprocess.Popen(
+        [sys.executable, "server.py", "--port", str(asked)],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        banner = next((line for line in proc.stdout if "dashboard at" in line), "")
+        assert "dashboard at" in banner, banner
+        port = int(banner.split("http://")[1].split("/")[0].split(" ")[0].rsplit(":", 1)[1])
+        assert port != asked  # viser moved to a free port, and the banner says which
+        assert not stale.exists() and alive.exists()
+        browser = FakeBrowser(port)
+        try:
+            ours = _wait(lambda: [p for p in tmp_path.glob(f"lab-diagnose-{proc.pid}-*")], 60.0, "the session's folder")
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=30) == 0
+        finally:
+            browser.close()
+        assert not any(p.exists() for p in ours)
+    finally:
+        taken.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+# --- item 11: controls that do nothing or lie ------------------------------------------------------
+
+
+def test_the_driver_limit_saturates_the_valve():
+    assert RANGES["driver_limit_ma"] == (2.0, 10.0) and Settings().driver_limit_ma == 10.0
+    errors = {}
+    for limit in (10.0, 2.0):
+        e = Engine(Settings(frequency_hz=5.0, amplitude_nm=20.0, driver_limit_ma=limit))
+        e.advance(1500)
+        errors[limit] = e.torque_errors()["nonlinear"]
+    assert errors[2.0][0] > 1.5 * errors[10.0][0], errors  # the valve cannot follow on 2 mA (7.4 vs 13.0 N·m RMS)
+
+
+def test_the_driver_limit_slider_moves_the_setting(lab):
+    with session(lab) as (browser, view):
+        slider, _ = view.controls["driver_limit_ma"]
+        sims = [ch.sim for ch in view.engine.channels]
+        browser.set_value(slider, 3.5)
+        _wait(lambda: view.engine.settings.driver_limit_ma == 3.5, 5.0, "the driver limit")
+        assert view.engine.plant_settings().current_limit_ma == 3.5
+        assert all(ch.sim not in sims for ch in view.engine.channels)  # the plants are rebuilt with it
+
+
+def test_recording_keeps_the_buffer_and_refuses_a_negative_length(lab):
+    with session(lab) as (browser, view), detached(lab, view):
+        for _ in range(20):
+            view.tick(0.1)
+        n = [len(ch.record) for ch in view.engine.channels]
+        browser.set_value(view.record_s, -5.0)
+        _wait(lambda: view.record_s.value == -5.0, 5.0, "the tampered length")
+        view.record(None)
+        _wait(lambda: notices(browser, "Recording refused"), 5.0, "the refusal")
+        assert [len(ch.record) for ch in view.engine.channels] == n
+        browser.set_value(view.record_s, 1.0)
+        _wait(lambda: view.record_s.value == 1.0, 5.0, "the length")
+        view.record(None)
+        assert [len(ch.record) for ch in view.engine.channels] == n  # "Record 1 s" throws nothing away
+
+
+def test_the_pressure_bars_follow_the_supply(lab):
+    with session(lab) as (browser, view), detached(lab, view):
+        view.controls["p_supply_pa"][0].value = 400.0  # kPa
+        for _ in range(30):
+            view.tick(1 / 30)
+            view.render()
+        ch = view.engine.channels[0]
+        for k, bar in enumerate(view.bars):
+            p = ch.last[ch.index[f"p{'ab'[k % 2]}{k // 2 + 1}"]]
+            height = bar.scale[2] * 0.01
+            assert height == pytest.approx(max(0.002, BAR_HEIGHT_M * (p - 101325.0) / (4.0e5 - 101325.0)), rel=0.05, abs=0.01)
+
+
+def test_a_checkbox_sent_the_string_false_is_off(lab):
+    with session(lab) as (browser, view):
+        box, _ = view.controls["friction"]
+        browser.set_value(box, "false")
+        _wait(lambda: view.engine.settings.friction is False, 5.0, "friction off")
+        browser.set_value(box, "TRUE")
+        _wait(lambda: view.engine.settings.friction is True, 5.0, "friction on")
+
+
+def test_wrong_typed_values_are_refused_to_that_student_in_a_short_line(lab, capfd):
+    with session(lab) as (browser, view), session(lab) as (other, _):
+        settings = view.engine.settings
+        browser.set_value(view.controls["k_tau_per_s"][0], "a lot")
+        browser.set_value(view.mode, "x" * 10_000_000)
+        browser.set_value(view.joint, [1, 2])
+        _wait(lambda: len(notices(browser, "Value refused")) >= 3, 20.0, "three refusals")
+        assert all(len(body) < 200 for body in notices(browser, "Value refused"))
+        assert view.engine.settings == settings
+        assert notices(other, "Value refused") == []
+    err = capfd.readouterr()
+    assert "Traceback" not in err.err and len(err.err) < 100_000
+
+
+def test_switch_values_are_type_checked_by_the_settings():
+    from lab.dashboard.settings import checked
+
+    with pytest.raises(ValueError) as info:
+        checked(Settings(), mode="y" * 1_000_000)
+    assert len(str(info.value)) < 200
+    with pytest.raises(ValueError, match="outside"):
+        checked(Settings(), speed=10**400)  # an int too large for a float is out of range, not an OverflowError
+    assert np.isfinite(Settings().driver_limit_ma)
