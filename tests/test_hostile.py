@@ -18,9 +18,7 @@ import tempfile
 import threading
 import time
 import tracemalloc
-import uuid
 import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +32,8 @@ from lab.dashboard.intake import MAX_SESSION_UPLOAD_BYTES, MAX_UPLOAD_BYTES
 from lab.dashboard.settings import RANGES, Settings
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+from bench_soak import lying_zip, upload_messages, zipped  # noqa: E402  (the soak's attacks)
 
 
 @pytest.fixture(scope="module")
@@ -53,33 +53,10 @@ def notices(browser: FakeBrowser, title: str) -> list[str]:
         ]
 
 
-def upload(browser: FakeBrowser, view, name: str, data: bytes, part_bytes: int = 1 << 20, size_bytes=None, part_count=None):
-    """What the page sends for a file picked in the upload button; returns the transfer id."""
-    button = view.diagnose.upload._impl.uuid
-    tid = uuid.uuid4().hex
-    n = part_count if part_count is not None else -(-len(data) // part_bytes)
-    browser.send(
-        {
-            "type": "FileTransferStartUpload",
-            "source_component_uuid": button,
-            "transfer_uuid": tid,
-            "filename": name,
-            "mime_type": "application/octet-stream",
-            "part_count": n,
-            "size_bytes": len(data) if size_bytes is None else size_bytes,
-        }
-    )
-    for k in range(-(-len(data) // part_bytes)):
-        browser.send(
-            {
-                "type": "FileTransferPart",
-                "source_component_uuid": button,
-                "transfer_uuid": tid,
-                "part_index": k,
-                "content": data[k * part_bytes : (k + 1) * part_bytes],
-            }
-        )
-    return tid
+def upload(browser: FakeBrowser, view, name: str, data: bytes, **kw) -> None:
+    """What the page sends for a file picked in the upload button (``bench_soak.upload_messages``)."""
+    for message in upload_messages(view.diagnose.upload._impl.uuid, name, data, **kw):
+        browser.send(message)
 
 
 def put(browser: FakeBrowser, view, name: str, data: bytes) -> None:
@@ -100,37 +77,6 @@ def recording(seconds_ticks: int = 600) -> dict[str, bytes]:
     e.advance(seconds_ticks)
     with zipfile.ZipFile(io.BytesIO(e.recording_zip())) as z:
         return {n: z.read(n) for n in z.namelist()}
-
-
-def zipped(files: dict[str, bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, data in files.items():
-            z.writestr(name, data)
-    return buf.getvalue()
-
-
-def lying_zip(real_bytes: int, declared: int = 1000) -> bytes:
-    """A zip with one ``run.csv`` that declares ``declared`` bytes and inflates to ``real_bytes``."""
-    comp = zlib.compressobj(9, zlib.DEFLATED, -15)
-    chunk = b"0" * (1 << 20)
-    body = b"".join(comp.compress(chunk) for _ in range(real_bytes >> 20)) + comp.flush()
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("run.csv", b"t")  # a placeholder entry, patched below
-    data = bytearray(buf.getvalue())
-    local = data.index(b"PK\x03\x04")
-    name_len, extra_len = (int.from_bytes(data[local + k : local + k + 2], "little") for k in (26, 28))
-    start = local + 30 + name_len + extra_len
-    old_comp = int.from_bytes(data[local + 18 : local + 22], "little")
-    data[start : start + old_comp] = body
-    for header, size_at in ((local, 18), (data.index(b"PK\x01\x02"), 20)):
-        data[header + size_at : header + size_at + 4] = len(body).to_bytes(4, "little")  # compressed: true
-        data[header + size_at + 4 : header + size_at + 8] = declared.to_bytes(4, "little")  # uncompressed: a lie
-    central = data.index(b"PK\x01\x02")
-    end = data.index(b"PK\x05\x06")
-    data[end + 16 : end + 20] = central.to_bytes(4, "little")  # the directory moved with the body
-    return bytes(data)
 
 
 # --- item 2: a zip's declared sizes ---------------------------------------------------------------
