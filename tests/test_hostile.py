@@ -26,7 +26,7 @@ import pytest
 from test_dashboard_server import FakeBrowser, _free_port, _wait, detached, session
 
 from lab.dashboard import diagnose_panel as dp
-from lab.dashboard.app import BAR_HEIGHT_M, LabServer
+from lab.dashboard.app import LabServer
 from lab.dashboard.engine import Engine
 from lab.dashboard.intake import MAX_SESSION_UPLOAD_BYTES, MAX_UPLOAD_BYTES
 from lab.dashboard.settings import RANGES, Settings
@@ -320,10 +320,11 @@ def test_the_pressure_bars_follow_the_supply(lab):
             view.tick(1 / 30)
             view.render()
         ch = view.engine.channels[0]
-        for k, bar in enumerate(view.bars):
+        bars = view.bars  # six box handles, or one batched mesh of six instances (pa1, pb1, pa2, ...)
+        heights = np.asarray(bars.handle.batched_scales)[:, 2] if hasattr(bars, "handle") else [b.scale[2] * 0.01 for b in bars]
+        for k, height in enumerate(heights):
             p = ch.last[ch.index[f"p{'ab'[k % 2]}{k // 2 + 1}"]]
-            height = bar.scale[2] * 0.01
-            assert height == pytest.approx(max(0.002, BAR_HEIGHT_M * (p - 101325.0) / (4.0e5 - 101325.0)), rel=0.05, abs=0.01)
+            assert height == pytest.approx(max(0.002, 0.3 * (p - 101325.0) / (4.0e5 - 101325.0)), rel=0.05, abs=0.01)
 
 
 def test_a_checkbox_sent_the_string_false_is_off(lab):

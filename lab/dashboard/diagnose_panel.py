@@ -133,7 +133,7 @@ class DiagnosePanel:
         try:
             with self._files_lock:
                 if Path(name).suffix.lower() == ".zip":
-                    self._add_zip(Path(name).name, content)
+                    self._add_zip(self._checked_name(name, (".zip",)), content)
                 else:
                     self._add_files([self._checked_name(name)], [content])
         except Refused as e:
@@ -141,13 +141,13 @@ class DiagnosePanel:
         self._show_files()
 
     @staticmethod
-    def _checked_name(name: str) -> str:
+    def _checked_name(name: str, suffixes: tuple[str, ...] = (".csv", ".json")) -> str:
         """The file name to keep (its suffix in lower case), or Refused."""
         name = Path(name).name
         if not _NAME.match(name):
-            raise Refused(f"{name[:40]!r}: use letters, digits, '_', '-', '.' in file names")
+            raise Refused(f"{name[:40]!r}: use letters, digits, '_', '-', '.' in file names (at most 120)")
         stem, suffix = Path(name).stem, Path(name).suffix.lower()
-        if suffix not in (".csv", ".json"):
+        if suffix not in suffixes:
             raise Refused(f"{name}: expected a .csv run, its .json sidecar, or a .zip of them")
         return stem + suffix
 

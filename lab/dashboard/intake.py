@@ -21,6 +21,7 @@ from lab.dashboard.settings import shown
 MAX_UPLOAD_BYTES = 20_000_000  #: one upload (and one file) [bytes]
 MAX_UPLOADS_IN_FLIGHT = 2  #: unfinished uploads a session may hold at once
 MAX_SESSION_UPLOAD_BYTES = MAX_UPLOADS_IN_FLIGHT * MAX_UPLOAD_BYTES  #: declared bytes in flight per session
+MAX_NAME_CHARS = 255  #: an upload's file name
 
 
 def _first_to_run(client: viser.ClientHandle, message_cls, handler) -> None:
@@ -80,7 +81,9 @@ def guard_uploads(client: viser.ClientHandle, refuse: Callable[[str], None]) -> 
         n, declared = in_flight()
         name = shown(message.filename)
         why = None
-        if not (isinstance(size, int) and isinstance(parts, int) and 0 <= parts <= max(size, 0) + 1 and size >= 0):
+        if not (isinstance(message.filename, str) and len(message.filename) <= MAX_NAME_CHARS):
+            why = f"{name}: a file name of at most {MAX_NAME_CHARS} characters"
+        elif not (isinstance(size, int) and isinstance(parts, int) and 0 <= parts <= max(size, 0) + 1 and size >= 0):
             why = f"{name}: the upload declares {shown(size)} bytes in {shown(parts)} parts"
         elif size > MAX_UPLOAD_BYTES:
             why = f"{name}: {size / 1e6:.1f} MB is over the {MAX_UPLOAD_BYTES / 1e6:.0f} MB limit"
