@@ -18,10 +18,10 @@ from lab.diagnosis import FORMAT, diagnose
 from lab.diagnosis import command as diag_command
 from lab.diagnosis import significance as sig
 from lab.diagnosis.bundle import Bundle
-from lab.diagnosis.candidates import dahl_state
 from lab.diagnosis.chamber import anchor_kernel
 from lab.diagnosis.data import load_run
 from lab.diagnosis.flows import ValveSet, plant_band
+from lab.diagnosis.rigid import dahl_state
 from lab.diagnosis.transforms import delayed, saturated, spool_lag
 from lab.logs import read_run, write_run
 from lab.model.valve import chamber_flows_w, plant_band_pa
@@ -114,7 +114,7 @@ def test_anchor_kernel_extrapolates_a_line_exactly():
 def test_noise_free_run_is_predicted_to_rounding(runs):
     """The chamber simulator reproduces the plant: without sensor noise its errors are ~0."""
     bundle = Bundle([load_run(runs["noiseless"])], load_params())
-    err = bundle.nominal_errors[0]
+    err = bundle.base_errors[0]
     assert float(np.sqrt(np.mean(err**2))) < 5.0  # Pa, against 300 Pa of sensor noise
     assert not bundle.has_rigid  # every joint locked
 
@@ -164,7 +164,10 @@ def test_clean_run_is_none(runs):
     messages: list[str] = []
     doc = diagnose([runs["clean"]], progress=messages.append)
     _check_document(doc, ["clean.csv"])
-    assert doc["verdict"] == {"effect": "none", "joints": [], "shrink": 0.0}
+    v = doc["verdict"]
+    assert (v["effect"], v["joints"], v["shrink"], v["effects"]) == ("none", [], 0.0, [])
+    assert not any(c["significant"] for c in doc["candidates"])
+    assert doc["nominal"]["known"] == []
     assert any("candidate" in m for m in messages)
 
 

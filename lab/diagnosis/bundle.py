@@ -26,14 +26,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.diagnosis import transforms
 from lab.diagnosis.chamber import ChamberBatch, ChamberLevel
 from lab.diagnosis.data import RunData
+from lab.diagnosis.model import Model
 from lab.diagnosis.rigid import RigidLevel
 from lab.model.arm import ArmModel
 from lab.params import RobotParams
 
 CHAMBER_JOINT = np.array([0, 1, 2, 0, 1, 2])  #: joint index of each chamber column
 SENSITIVITY_PA = 1000.0  #: start perturbation for the sensitivity of the windows [Pa]
+
+
+def heat_extra(c, u: np.ndarray, film6: np.ndarray, temp: np.ndarray) -> np.ndarray:
+    """(n, 6) what heat exchange adds to the adiabatic model's enthalpy flows [W]: an exhaust
+    carries the air's enthalpy at its own temperature, and the walls (at T_s) exchange
+    h A_w (T_w - T) with the air (MODEL.md §2.2(b)); chambers with h = 0 get nothing."""
+    tw = c.run.t_supply_k
+    out = np.where(u < 0.0, u * (temp / tw - 1.0), 0.0) + film6 * c.wetted_area() * (tw - temp)
+    return np.where(film6[None, :] > 0.0, out, 0.0)
 
 
 @dataclass
@@ -48,7 +59,7 @@ class ChamberResult:
 class Bundle:
     """Every run's chamber and rigid-body levels, the nominal errors and the noise algebra."""
 
-    def __init__(self, runs: list[RunData], params: RobotParams, progress=None) -> None:
+    def __init__(self, runs: list[RunData], params: RobotParams, progress=None, model: Model | None = None) -> None:
         self.runs = runs
         self.params = params
         say = progress or (lambda msg: None)
@@ -64,14 +75,14 @@ class Bundle:
         for n, c in enumerate(self.chambers):
             groups.setdefault((round(c.dt, 12), c.n_h), []).append(n)
         self.batches = [(ChamberBatch([self.chambers[n] for n in idx]), idx) for idx in groups.values()]
-        self.nominal_errors = self.chamber_errors([{} for _ in runs])
-        self.nominal = ChamberResult(
-            [np.sum(e * e, axis=2) for e in self.nominal_errors], [e[:, :, -1] for e in self.nominal_errors]
-        )
-        self.nominal_rigid = [g.err for g in self.rigids]
+        self._heat: dict = {}
+        self._supply: dict = {}
+        self.set_model(model or Model())
         # sensitivity of the windows to their start value, the noise correction of each window
+        nominal = self.chamber_errors([{} for _ in runs]) if self.model.terms else self.base_errors
+        self.paper_sse = [np.sum(e * e, axis=2) for e in nominal]  #: the paper's model's, without known effects
         shifted = self.chamber_errors([{} for _ in runs], p0=[c.p_anchor[c.starts] + SENSITIVITY_PA for c in self.chambers])
-        self.phi = [(e - e1) / SENSITIVITY_PA for e, e1 in zip(self.nominal_errors, shifted)]
+        self.phi = [(e - e1) / SENSITIVITY_PA for e, e1 in zip(nominal, shifted)]
         self.correction = []  #: (n_w, 6) expected noise of the window errors beyond the reference's
         self.floor = []  #: (n_w, 6) expected noise sum of squares of each window
         for c, phi in zip(self.chambers, self.phi):
@@ -87,6 +98,68 @@ class Bundle:
         #: lowering of the chamber level's noise floor, squared-gap units per sample: set when a
         #: significant model's held-out error falls below the estimated floor (see core)
         self.shift = 0.0
+
+    # ------------------------------------------------------------------ the base model
+    def set_model(self, model: Model) -> None:
+        """Make ``model`` the base every candidate is fitted on top of and tested against:
+        its window errors (``base_errors``, ``base``) and torque errors (``base_rigid``)."""
+        self.model = model
+        self.base_inputs = [model.chamber_inputs(self, n) for n in range(len(self.runs))]
+        self.base_errors = self.chamber_errors(self.base_inputs)
+        self.base = ChamberResult([np.sum(e * e, axis=2) for e in self.base_errors], [e[:, :, -1] for e in self.base_errors])
+        self.base_rigid = model.rigid_errors(self)
+
+    def heat_flows(self, n: int, film) -> np.ndarray:
+        """(n, 6) extra enthalpy flows of heat exchange with the walls for per-joint film
+        coefficients (3,) [W/(m^2 K)] (0: adiabatic), the air temperature integrated along run
+        ``n`` from the valve flows at the logged current (MODEL.md §2.2(b)); cached."""
+        film = tuple(float(h) for h in film)
+        key = (n, film)
+        if key not in self._heat:
+            c = self.chambers[n]
+            u = self.valve_flows(n)
+            f6 = np.array(film + film)
+            temp = c.temperatures(f6[:, None], u)[:, :, 0]
+            self._heat[key] = heat_extra(c, u, f6, temp)
+        return self._heat[key]
+
+    def valve_flows(self, n: int) -> np.ndarray:
+        key = (n, "u")
+        if key not in self._heat:
+            self._heat[key] = self.chambers[n].valve_flows()
+        return self._heat[key]
+
+    def supply_path(self, n: int, p: dict) -> np.ndarray:
+        """(n,) supply pressure of run ``n`` under a supply term's parameters: the run's
+        measured ``ps`` column when it has one, else a supply volume behind a regulator (MODEL.md §7.4) integrated along
+        the run; cached."""
+        c = self.chambers[n]
+        if c.ps_meas is not None:  # a run with the column shows its supply as it was
+            return c.ps_meas
+        key = (n, float(p["conductance_kg_s_pa"]), float(p["volume_m3"]), float(p.get("max_flow_kg_s", 0.02)))
+        if key not in self._supply:
+            self._supply[key] = self.supply_paths(n, [key[1]], key[2], key[3])[:, 0]
+        return self._supply[key]
+
+    def supply_paths(self, n: int, conductances, volume_m3: float = 1.0e-3, max_flow_kg_s: float = 0.02) -> np.ndarray:
+        """(n, m) supply pressure of run ``n`` for each regulator conductance [kg/(s Pa)]."""
+        c = self.chambers[n]
+        air = self.params.air
+        rt = air.r_gas_j_per_kg_k * air.t_supply_k
+        return transforms.supply_pressure(
+            c.valves,
+            c.i,
+            c.p_est[:, :3],
+            c.p_est[:, 3:],
+            c.ps_nom,
+            c.p_atm,
+            np.asarray(conductances, dtype=float),
+            c.dt,
+            c.cp_ts,
+            rt,
+            volume_m3=volume_m3,
+            max_flow_kg_s=max_flow_kg_s,
+        )
 
     # ------------------------------------------------------------------ simulation
     def chamber_errors(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
@@ -108,7 +181,7 @@ class Bundle:
         """The sums of squares, end errors and test weights of one model's windows."""
         errors = self.chamber_errors(inputs)
         weights = []
-        for c, e0, e1, phi in zip(self.chambers, self.nominal_errors, errors, self.phi):
+        for c, e0, e1, phi in zip(self.chambers, self.base_errors, errors, self.phi):
             delta = np.where(c.held[:, None, None], e0 - e1, 0.0)
             w = np.zeros((c.n, 6))
             for m in range(c.n_h):

@@ -23,10 +23,13 @@ from lab.diagnosis import where as where_mod
 from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.candidates import Candidate
 from lab.diagnosis.data import FIT_FRACTION, RunData, load_run
+from lab.diagnosis.model import Model, known_terms, params_json
+from lab.diagnosis.significance import MIN_SHRINK
 from lab.diagnosis.significance import HeldOutTest as Test
 from lab.params import RobotParams, load_params
 
 FORMAT = "pneumatic-diagnosis/1"
+MAX_EFFECTS = 4  #: at most this many effects in a verdict
 METRIC = (
     "normalised RMS prediction error beyond sensor noise, root sum of squares over levels (chamber: pressures "
     "simulated over 0.5 s windows from the logged currents; rigid body: pressure torque vs inverse dynamics; "
@@ -38,12 +41,12 @@ def _chamber_test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Tes
     cols = np.isin(CHAMBER_JOINT, joints)
     s2 = bundle.chamber_scale**2
     imp = noise = 0.0
-    for c, s0, s1, fl in zip(bundle.chambers, bundle.nominal.sse, cand.chamber.sse, bundle.floor):
+    for c, s0, s1, fl in zip(bundle.chambers, bundle.base.sse, cand.chamber.sse, bundle.floor):
         rows = c.held[:, None] & cols[None, :]
         imp += float(np.sum(s0[rows] - s1[rows]))
         noise += float(np.sum(fl[rows]))
     var = bundle.chamber_noise_var(cand.chamber.weights, cols)
-    before = bundle.chamber_gap(bundle.nominal.sse, joints=tuple(joints))
+    before = bundle.chamber_gap(bundle.base.sse, joints=tuple(joints))
     after = bundle.chamber_gap(cand.chamber.sse, joints=tuple(joints))
     return Test(imp / s2, 2.0 * np.sqrt(var) / s2, noise / s2, before, after)
 
@@ -51,7 +54,7 @@ def _chamber_test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Tes
 def _rigid_test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Test:
     s2 = bundle.rigid_scale**2
     imp = noise = var = 0.0
-    for g, e0, e1 in zip(bundle.rigids, bundle.nominal_rigid, cand.rigid_errors):
+    for g, e0, e1 in zip(bundle.rigids, bundle.base_rigid, cand.rigid_errors):
         if not g.usable:
             continue
         js = [j for j in joints if j in g.free]
@@ -64,7 +67,7 @@ def _rigid_test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Test:
             noise += float(np.sum(g.noise_ms()[g.held, j]))
             delta[:, j] = e0[:, j] - e1[:, j]
         var += g.noise_var(delta, g.held)
-    before = bundle.rigid_gap(bundle.nominal_rigid, joints=tuple(joints))
+    before = bundle.rigid_gap(bundle.base_rigid, joints=tuple(joints))
     after = bundle.rigid_gap(cand.rigid_errors, joints=tuple(joints))
     return Test(imp / s2, 2.0 * np.sqrt(var) / s2, noise / s2, before, after)
 
@@ -74,8 +77,8 @@ def _test(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> Test:
 
 
 def _composite(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> tuple[list, list]:
-    """Nominal errors with the candidate's on ``joints`` (all of a whole-arm candidate's)."""
-    ch, rb = bundle.nominal.sse, bundle.nominal_rigid
+    """Base errors with the candidate's on ``joints`` (all of a whole-arm candidate's)."""
+    ch, rb = bundle.base.sse, bundle.base_rigid
     if cand.level == "chamber":
         cols = np.isin(CHAMBER_JOINT, joints) if cand.per_joint else np.ones(6, dtype=bool)
         ch = [np.where(cols[None, :], e1, e0) for e0, e1 in zip(ch, cand.chamber.sse)]
@@ -87,29 +90,23 @@ def _composite(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> tuple[
     return ch, rb
 
 
-def _params_json(cand: Candidate, joints: Sequence[int]) -> dict:
-    if not cand.per_joint:
-        return dict(cand.params.get(-1, {}))
-    chosen = [j for j in joints if j in cand.params]
-    if len(chosen) == 1:
-        return dict(cand.params[chosen[0]])
-    keys = sorted({k for j in chosen for k in cand.params[j]})
-    return {k: {str(j + 1): cand.params[j][k] for j in chosen if k in cand.params[j]} for k in keys}
+def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: float) -> tuple[dict, list[int]]:
+    """Joint tests, the chosen joints (0-based), and the candidate's entry of diagnosis.json.
 
-
-def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: float) -> dict:
-    """Joint tests, the chosen joints, and the candidate's entry of diagnosis.json."""
+    Significant: the held-out test passes (on some joint for a joint's own effect, on the arm
+    for a whole-arm one) *and* the candidate shrinks the total gap by at least
+    :data:`MIN_SHRINK` (a practical size, not only a detectable one)."""
     levels_joints = sorted({j for r in bundle.runs for j in (r.free if cand.level == "rigid" else range(3))})
     tests = {j: _test(bundle, cand, [j]) for j in levels_joints}
     if cand.per_joint:
         sig = [j for j, t in tests.items() if t.significant and j in cand.params]
         chosen = sig or [j for j, t in tests.items() if t.improvement > 0 and j in cand.params]
         overall = _test(bundle, cand, chosen) if chosen else None
-        significant = bool(sig)
+        detected = bool(sig)
     else:
         overall = _test(bundle, cand, levels_joints) if cand.params else None
-        significant = bool(overall and overall.significant)
-        sig = [j for j, t in tests.items() if t.significant] if significant else []
+        detected = bool(overall and overall.significant)
+        sig = [j for j, t in tests.items() if t.significant] if detected else []
         chosen = sig
     if overall is None or (cand.per_joint and not chosen):
         gaps_after, excess = gap_before, excess_before
@@ -118,10 +115,13 @@ def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: fl
         after = bundle.gaps(ch, rb)
         gaps_after, excess = after["total"], after["excess"]
     shrink = 1.0 - gaps_after / gap_before if gap_before > 0 else 0.0
+    significant = detected and shrink >= MIN_SHRINK
+    joints = sig if significant else chosen
+    term = cand.term.on(joints) if (chosen or not cand.per_joint) else cand.term.on([])
     entry = {
         "effect": cand.effect,
-        "joints": [j + 1 for j in (sig if significant else chosen)],
-        "params": _params_json(cand, chosen) if (chosen or not cand.per_joint) else {},
+        "joints": [j + 1 for j in joints],
+        "params": params_json(term),
         "gap_before": gap_before,
         "gap_after": gaps_after,
         "shrink": shrink,
@@ -133,7 +133,7 @@ def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: fl
             str(j + 1): {"z": _finite(t.z), "shrink": t.shrink, "significant": t.significant} for j, t in tests.items()
         },
     }
-    return entry
+    return entry, joints
 
 
 def _finite(x: float) -> float | None:
@@ -149,16 +149,23 @@ def diagnose(
     out_dir: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     params: RobotParams | None = None,
+    known: Sequence[str] = (),
 ) -> dict:
     """Diagnose the runs; return the diagnosis.json document (DIAGNOSIS.md).
 
-    With ``out_dir``, also write ``diagnosis.json`` and ``report.html`` there (atomically,
-    the report rendered first). ``progress`` receives one-line messages as work proceeds.
-    Raises :class:`lab.diagnosis.data.DiagnosisInputError` (a LogFormatError) naming the file
-    of a run that cannot be used; nothing is written then.
+    ``known``: effects the baseline model already has, as ``--known`` specifications
+    (``EFFECT[:key=value,...]``, the syntax of ``simulate --effect``; see
+    :func:`lab.diagnosis.model.known_terms`): candidates and the verdict are judged against
+    that baseline, which the document's ``nominal`` entry names. With ``out_dir``, also write
+    ``diagnosis.json`` and ``report.html`` there (atomically, the report rendered first).
+    ``progress`` receives one-line messages as work proceeds. Raises
+    :class:`lab.diagnosis.data.DiagnosisInputError` (a LogFormatError) naming the file of a
+    run that cannot be used, :class:`lab.diagnosis.model.KnownEffectError` (a ValueError)
+    naming a bad ``known`` specification; nothing is written then.
     """
     say = progress or (lambda msg: None)
     params = params or load_params()
+    baseline = Model(tuple(known_terms(known, params)))
     paths = [Path(p) for p in run_paths]
     if not paths:
         raise ValueError("no runs given")
@@ -167,7 +174,7 @@ def diagnose(
         say(f"reading {p}")
         runs.append(load_run(p))
     rates = {round(r.dt, 9) for r in runs}
-    result, details = _diagnose_runs(runs, params, say)
+    result, details = _diagnose_runs(runs, params, say, baseline)
     if len(rates) > 1:
         result.setdefault("notes", []).append("runs have different sample rates; each is analysed at its own")
     if out_dir is not None:
@@ -178,59 +185,151 @@ def diagnose(
     return result
 
 
-def _diagnose_runs(runs: list[RunData], params: RobotParams, say) -> tuple[dict, dict]:
-    say("nominal model: chamber windows, rigid-body torques, noise levels")
-    bundle = Bundle(runs, params, progress=say)
-    fitted: list[Candidate] = []
+def _fit_all(bundle: Bundle, say, skip: set[str]) -> list[Candidate]:
     makers = list(cands.CHAMBER_CANDIDATES) + (list(cands.RIGID_CANDIDATES) if bundle.has_rigid else [])
+    out = []
     for make in makers:
+        if make.__name__ in skip:
+            continue
         say(f"candidate {make.__name__}: fitting on {round(100 * FIT_FRACTION)} % of each run")
-        fitted.append(make(bundle))
-    say("testing the candidates on the held-out data")
+        out.append(make(bundle))
+    return out
+
+
+def _ranked(bundle: Bundle, fitted: list[Candidate], lower_floor: bool) -> tuple[list[dict], list[Candidate], list[list[int]]]:
+    """Every candidate scored against the bundle's base model, best first."""
     # The chamber level's noise floor is estimated; a significant model whose held-out error
     # falls below it shows the floor was set too high: lower it to that model's level, then
     # score again (the floor cannot lie above what a model reaches).
-    for _ in range(2):
-        nominal = bundle.gaps(bundle.nominal.sse, bundle.nominal_rigid)
-        entries = [_score(bundle, cand, nominal["total"], nominal["excess"]) for cand in fitted]
+    for rnd in range(2 if lower_floor else 1):
+        base = bundle.gaps(bundle.base.sse, bundle.base_rigid)
+        scored = [_score(bundle, cand, base["total"], base["excess"]) for cand in fitted]
+        if rnd == 1 or not lower_floor:
+            break
         below = [
-            bundle.chamber_gap(_composite(bundle, cand, [j - 1 for j in e["joints"]])[0], signed=True)
-            for cand, e in zip(fitted, entries)
+            bundle.chamber_gap(_composite(bundle, cand, js)[0], signed=True)
+            for cand, (e, js) in zip(fitted, scored)
             if e["significant"] and cand.level == "chamber"
         ]
         lowest = min([0.0] + [b for b in below if b is not None])
         if lowest >= 0.0:
             break
         bundle.shift += lowest
-    gap_before = nominal["total"]
     # best first: the lowest held-out excess mean square (the shrink saturates at 1 once a
     # candidate brings the error down to the noise; the excess keeps ranking below it)
-    order = sorted(range(len(entries)), key=lambda k: (entries[k]["excess_after"], entries[k]["effect"]))
-    entries = [entries[k] for k in order]
-    fitted = [fitted[k] for k in order]
+    order = sorted(range(len(scored)), key=lambda k: (scored[k][0]["excess_after"], scored[k][0]["effect"]))
+    return [scored[k][0] for k in order], [fitted[k] for k in order], [scored[k][1] for k in order]
+
+
+def _refit(bundle: Bundle, model: Model, term, say):
+    """``term`` refitted on top of the rest of ``model`` (on the joints it holds)."""
+    rest = model.without(term)
+    bundle.set_model(rest)
+    make = getattr(cands, term.effect)
+    say(f"refitting {term.effect} with the others held")
+    new = make(bundle).term.on(term.joints if term.joints else [])
+    return rest.plus(new) if new.params else model
+
+
+def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | None, list[dict]]:
+    """Forward selection (DIAGNOSIS.md "Several effects at once"): the candidates against the
+    baseline, the index of the best significant one, and the steps: each a chosen term with
+    the model and gaps after it (every earlier term refitted with it)."""
+    baseline = bundle.model
+    gap0 = bundle.gaps(bundle.base.sse, bundle.base_rigid)
+    entries, fitted, joints = _ranked(bundle, _fit_all(bundle, say, set()), lower_floor=True)
     best = next((k for k, e in enumerate(entries) if e["significant"]), None)
-    if best is None:
-        verdict = {"effect": "none", "joints": [], "shrink": 0.0}
-    else:
-        e = entries[best]
-        verdict = {"effect": e["effect"], "joints": e["joints"], "shrink": e["shrink"]}
+    steps: list[dict] = []
+    model, k, gaps = baseline, best, gap0
+    round_entries, round_fitted, round_joints = entries, fitted, joints
+    while k is not None and len(steps) < MAX_EFFECTS:
+        e = round_entries[k]
+        term = round_fitted[k].term.on(round_joints[k])
+        added = model.plus(term)
+        bundle.set_model(added)
+        plain = bundle.gaps(bundle.base.sse, bundle.base_rigid)
+        joint = added
+        for earlier in added.added[:-1]:  # interactions: refit the earlier terms with the new one held
+            joint = _refit(bundle, joint, earlier, say)
+        bundle.set_model(joint)
+        refit = bundle.gaps(bundle.base.sse, bundle.base_rigid)
+        if refit["total"] > plain["total"]:  # the joint refit did not hold on held-out data
+            joint, refit = added, plain
+            bundle.set_model(added)
+        model, previous, gaps = joint, gaps, refit
+        steps.append({"effect": e["effect"], "model": model, "gaps": gaps, "gap_before": previous["total"], "z": e["z"]})
+        say(f"chosen {e['effect']} on joint(s) {e['joints']}: gap {previous['total']:.4g} -> {gaps['total']:.4g}")
+        skip = {s["effect"] for s in steps}
+        round_fitted = _fit_all(bundle, say, skip)
+        if not round_fitted:
+            break
+        say("testing the further candidates on the held-out data")
+        round_entries, round_fitted, round_joints = _ranked(bundle, round_fitted, lower_floor=False)
+        k = next(
+            (
+                i
+                for i, r in enumerate(round_entries)
+                if r["significant"] and gap0["total"] > 0 and (gaps["total"] - r["gap_after"]) / gap0["total"] >= MIN_SHRINK
+            ),
+            None,
+        )
+    bundle.set_model(baseline)
+    return entries, fitted, best, steps
+
+
+def _verdict(steps: list[dict], gap0: float) -> dict:
+    if not steps:
+        return {"effect": "none", "joints": [], "shrink": 0.0, "effects": []}
+    final = steps[-1]["model"]
+    effects = []
+    for s in steps:
+        term = next(t for t in final.added if t.effect == s["effect"])
+        effects.append(
+            {
+                "effect": s["effect"],
+                "joints": [j + 1 for j in term.joints],
+                "params": params_json(term),
+                "gap_after": s["gaps"]["total"],
+                "shrink_added": (s["gap_before"] - s["gaps"]["total"]) / gap0 if gap0 > 0 else 0.0,
+                "z": s["z"],
+            }
+        )
+    shrink = 1.0 - steps[-1]["gaps"]["total"] / gap0 if gap0 > 0 else 0.0
+    return {"effect": effects[0]["effect"], "joints": effects[0]["joints"], "shrink": shrink, "effects": effects}
+
+
+def _nominal_entry(bundle: Bundle) -> dict:
+    known = bundle.model.describe()
+    name = "MODEL.md's paper model with ROBOT_SPEC.md's numbers"
+    entry = {"model": name + (" and the known effects" if known else ""), "known": known}
+    if known:
+        entry["gap_without_known"] = bundle.gaps(bundle.paper_sse, [g.err for g in bundle.rigids])["total"]
+    return entry
+
+
+def _diagnose_runs(runs: list[RunData], params: RobotParams, say, baseline: Model | None = None) -> tuple[dict, dict]:
+    say("baseline model: chamber windows, rigid-body torques, noise levels")
+    bundle = Bundle(runs, params, progress=say, model=baseline)
+    entries, fitted, best, steps = _select(bundle, say)
+    base = bundle.gaps(bundle.base.sse, bundle.base_rigid)
     say("where: bands and operating conditions")
-    where = where_mod.locate(bundle, nominal)
+    where = where_mod.locate(bundle, base)
     result = {
         "format": FORMAT,
         "runs": [r.name for r in runs],
         "validation": validation_text(runs),
+        "nominal": _nominal_entry(bundle),
         "gap": {
             "metric": METRIC,
-            "total": gap_before,
-            "by_subsystem": nominal["by_subsystem"],
-            "by_joint": nominal["by_joint"],
+            "total": base["total"],
+            "by_subsystem": base["by_subsystem"],
+            "by_joint": base["by_joint"],
         },
         "where": where,
         "candidates": entries,
-        "verdict": verdict,
+        "verdict": _verdict(steps, base["total"]),
     }
-    details = {"bundle": bundle, "candidates": fitted, "best": best, "nominal": nominal}
+    details = {"bundle": bundle, "candidates": fitted, "best": best, "nominal": base, "steps": steps}
     return _plain(result), details
 
 

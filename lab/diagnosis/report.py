@@ -49,7 +49,7 @@ def _chamber_series(bundle: Bundle, cand: Candidate, joints: list[int]):
     cols = np.isin(CHAMBER_JOINT, joints)
     t, before, after = [], [], []
     offset = 0.0
-    for c, e0, e1 in zip(bundle.chambers, bundle.nominal.end, cand.chamber.end):
+    for c, e0, e1 in zip(bundle.chambers, bundle.base.end, cand.chamber.end):
         rows = c.held
         times = c.run.t[c.starts[rows] + c.n_h] + offset
         t.append(np.repeat(times, cols.sum()))
@@ -62,7 +62,7 @@ def _chamber_series(bundle: Bundle, cand: Candidate, joints: list[int]):
 def _rigid_series(bundle: Bundle, cand: Candidate, joints: list[int]):
     t, before, after = [], [], []
     offset = 0.0
-    for g, e0, e1 in zip(bundle.rigids, bundle.nominal_rigid, cand.rigid_errors):
+    for g, e0, e1 in zip(bundle.rigids, bundle.base_rigid, cand.rigid_errors):
         js = [j for j in joints if j in g.free]
         if g.usable and js:
             rows = g.held
@@ -82,17 +82,17 @@ def _one_step(bundle: Bundle, cand: Candidate | None, joints: list[int], level: 
     for n, (c, g) in enumerate(zip(bundle.chambers, bundle.rigids)):
         if level == "chamber":
             cols = np.isin(CHAMBER_JOINT, joints)
-            before = c.rate_residual()[:, cols]
+            before = c.rate_residual(**bundle.base_inputs[n])[:, cols]
             after = before
-            if cand is not None and cand.inputs is not None:
-                after = c.rate_residual(**cand.inputs(n, c))[:, cols]
+            if cand is not None and cand.level == "chamber":
+                after = c.rate_residual(**cand.model.chamber_inputs(bundle, n))[:, cols]
             noise = savgol(rng.standard_normal((c.n, int(cols.sum()))) * c.sigma[cols], RATE_WINDOW_S, c.dt, deriv=1)
             out.append((before, after, noise, 1.0 / c.dt, _chamber_regressor(c, cand, cols)))
         else:
             js = [j for j in joints if j in g.free]
             if not g.usable or not js:
                 continue
-            before = np.nan_to_num(bundle.nominal_rigid[n][:, js])
+            before = np.nan_to_num(bundle.base_rigid[n][:, js])
             after = np.nan_to_num(cand.rigid_errors[n][:, js]) if cand is not None else before
             reg = g.qd[:, js] if cand is None or cand.effect == "friction" else g.payload[:, js]
             out.append((before, after, np.zeros_like(before), 1.0 / g.run.dt, reg))

@@ -38,6 +38,25 @@ def sg_kernel(window_s: float, dt: float, order: int = 3) -> np.ndarray:
     return savgol_coeffs(w, order)
 
 
+def dahl_state(qd: np.ndarray, kappa: np.ndarray, dt: float) -> np.ndarray:
+    """(n, m) normalised friction state s of the Dahl model along the measured speed ``qd``
+    (n,), for each stiffness-to-Coulomb ratio kappa [1/rad] in ``kappa`` (m,):
+
+        ds/dt = kappa (qd - |qd| s),  friction torque = tau_C s + b qd,
+
+    integrated exactly over each row (speed held). s follows sgn(qd) after a travel of about
+    1/kappa: large kappa is Coulomb friction, small kappa a presliding spring (LuGre-like)."""
+    kappa = np.asarray(kappa, dtype=float)
+    out = np.empty((len(qd), len(kappa)))
+    state = np.zeros(len(kappa))
+    for k in range(len(qd)):
+        out[k] = state
+        v = qd[k]
+        target = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else state)
+        state = target + (state - target) * np.exp(-kappa * abs(v) * dt)
+    return out
+
+
 class RigidLevel:
     """One run's torque errors and the regressors of the rigid-body candidates."""
 
@@ -87,6 +106,14 @@ class RigidLevel:
         self.torque_noise = self.ra * np.sqrt(run.pressure_noise_pa[:3] ** 2 + run.pressure_noise_pa[3:] ** 2)
         #: (3,) white noise of the force sensor's axes [N], when its force enters the error
         self.force_noise = noise_std(run.f) if self.f is not None and run.contact is not None else np.zeros(3)
+
+    def dahl(self, j: int, kappa: float) -> np.ndarray:
+        """(n,) Dahl friction state of joint index ``j`` for ``kappa`` [1/rad] (cached)."""
+        key = (j, float(kappa))
+        cache = self.__dict__.setdefault("_dahl", {})
+        if key not in cache:
+            cache[key] = dahl_state(self.qd[:, j], np.array([kappa]), self.run.dt)[:, 0]
+        return cache[key]
 
     def noise_var(self, delta: np.ndarray, mask: np.ndarray) -> float:
         """Variance [N^2 m^2] of sum_k n_k delta_k over the ``mask`` samples, n the torque error's

@@ -19,7 +19,11 @@ and a candidate is significant on a joint when z >= :data:`Z_CRIT` (one-sided p 
 test, which keeps the family-wise false-alarm rate of the ~25 joint-candidate tests of one
 diagnosis under 1e-3), *and* the improvement is of practical size: it shrinks that joint's
 own gap by at least :data:`MIN_JOINT_SHRINK` and removes at least :data:`MIN_NOISE_FRACTION`
-of the noise power of the data it was tested on.
+of the noise power of the data it was tested on. A candidate is then *significant* (in
+diagnosis.json) when it passes that test and shrinks the total gap by at least
+:data:`MIN_SHRINK` (so a detectable but negligible improvement, say a shrink of 0.01, is
+not called significant); in forward selection, each addition must also remove at least
+:data:`MIN_SHRINK` of the baseline's gap.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from dataclasses import dataclass
 Z_CRIT = 4.0
 MIN_JOINT_SHRINK = 0.2
 MIN_NOISE_FRACTION = 0.02
+MIN_SHRINK = 0.03  #: least share of the total gap a significant candidate (or addition) removes
 
 
 @dataclass(frozen=True)

@@ -25,24 +25,26 @@ def _row_average(x: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _spool_filter(natural_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _spool_filter(natural_hz: float, dt: float, damping: float = DAMPING) -> tuple[np.ndarray, np.ndarray]:
     """Numerator and denominator of the second-order lag sampled with a held input (exact)."""
     w = 2.0 * np.pi * natural_hz
-    num, den, _ = cont2discrete(([w * w], [1.0, 2.0 * DAMPING * w, w * w]), dt, method="zoh")
+    num, den, _ = cont2discrete(([w * w], [1.0, 2.0 * damping * w, w * w]), dt, method="zoh")
     return np.ravel(num), np.asarray(den)
 
 
-def spool_lag(i_ma: np.ndarray, natural_hz, dt: float, i_max_ma: float = 10.0) -> np.ndarray:
-    """(n, 3) spool current of a second-order lag (natural frequency ``natural_hz`` per joint,
-    damping 0.707, -3 dB and 90 degrees at the natural frequency), driven by the held command
-    from rest, clipped to +-``i_max_ma``, averaged over each row. ``inf`` passes the command."""
+def spool_lag(i_ma: np.ndarray, natural_hz, dt: float, i_max_ma: float = 10.0, damping=DAMPING) -> np.ndarray:
+    """(n, 3) spool current of a second-order lag (natural frequency ``natural_hz`` and
+    ``damping`` per joint; at 0.707, -3 dB and 90 degrees at the natural frequency), driven by
+    the held command from rest, clipped to +-``i_max_ma``, averaged over each row. ``inf``
+    passes the command."""
     out = np.empty_like(i_ma)
+    zeta = np.broadcast_to(np.asarray(damping, dtype=float), (i_ma.shape[1],))
     for j in range(i_ma.shape[1]):
         f = float(np.broadcast_to(natural_hz, (i_ma.shape[1],))[j])
         if not np.isfinite(f):
             out[:, j] = i_ma[:, j]
             continue
-        num, den = _spool_filter(f, float(dt))
+        num, den = _spool_filter(f, float(dt), float(zeta[j]))
         y = lfilter(num, den, np.append(i_ma[:, j], i_ma[-1, j]))  # y[k]: spool at t_k (rows < k held; rest at t_0)
         y, nxt = y[:-1], y[1:]  # at t_k and t_k+1
         out[:, j] = np.clip(0.5 * (y + nxt), -i_max_ma, i_max_ma)

@@ -1,6 +1,7 @@
 """Where the gap lies: subsystem, joints, frequency band and operating condition.
 
-The subsystem and joints come from the gap itself (the largest subsystem; the joints whose
+Everything is measured against the bundle's base model (the nominal model with any known
+effects). The subsystem and joints come from the gap itself (the largest subsystem; the joints whose
 gap is at least half the largest). The band and the condition come from the *one-step*
 residual of that subsystem on those joints (the differentiated chamber pressure minus the
 model's rate, or the torque error), over every sample of every run:
@@ -66,19 +67,20 @@ def _residuals(bundle: Bundle, subsystem: str, joints: list[int]) -> list[tuple[
     """Per run: (residual (n, k), noise-only residual (n, k), sample rate)."""
     out = []
     rng = np.random.default_rng(0)
-    for c, g in zip(bundle.chambers, bundle.rigids):
+    for n, (c, g) in enumerate(zip(bundle.chambers, bundle.rigids)):
         if subsystem in ("valve_flow", "chamber"):
             cols = np.isin(CHAMBER_JOINT, joints)
-            res = c.rate_residual()[:, cols]
+            res = c.rate_residual(**bundle.base_inputs[n])[:, cols]
             sigma = c.run.pressure_noise_pa[cols]
             noise = savgol(rng.standard_normal((c.n, int(cols.sum()))) * sigma, RATE_WINDOW_S, c.dt, deriv=1)
         else:
             js = [j for j in joints if j in g.free]
             if not g.usable or not js:
                 continue
-            res = g.err[:, js]
+            err = bundle.base_rigid[n]
+            res = err[:, js]
             if subsystem == "tip_force":
-                res = g.tip_errors(g.err)
+                res = g.tip_errors(err)
                 res = np.where(np.isnan(res), 0.0, res)
             noise = np.zeros_like(res)
         valid = np.zeros(c.n, dtype=bool)
