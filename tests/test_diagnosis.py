@@ -21,6 +21,7 @@ from lab.diagnosis.bundle import Bundle
 from lab.diagnosis.chamber import anchor_kernel
 from lab.diagnosis.data import load_run
 from lab.diagnosis.flows import ValveSet, plant_band
+from lab.diagnosis.model import KnownEffectError, Model, known_terms
 from lab.diagnosis.rigid import dahl_state
 from lab.diagnosis.transforms import delayed, saturated, spool_lag
 from lab.logs import read_run, write_run
@@ -146,17 +147,24 @@ def _check_document(doc: dict, run_names: list[str]) -> None:
     for c in doc["candidates"]:
         assert set(c) >= {"effect", "joints", "params", "gap_before", "gap_after", "shrink", "significant"}
         assert c["gap_before"] == gap["total"]
+        assert not c["significant"] or c["shrink"] >= sig.MIN_SHRINK  # significant means a practical shrink too
         if c["gap_before"] > 0:
             assert c["shrink"] == pytest.approx(1.0 - c["gap_after"] / c["gap_before"])
         assert all(j in (1, 2, 3) for j in c["joints"])
-    shrinks = [c["shrink"] for c in doc["candidates"]]
-    assert shrinks[0] == max(shrinks)  # best first
+    excess = [c["excess_after"] for c in doc["candidates"]]
+    assert excess == sorted(excess)  # best first: the least held-out excess left
     v = doc["verdict"]
     if v["effect"] == "none":
         assert v["joints"] == [] and not any(c["significant"] for c in doc["candidates"])
     else:
         first = next(c for c in doc["candidates"] if c["significant"])
-        assert (v["effect"], v["joints"], v["shrink"]) == (first["effect"], first["joints"], first["shrink"])
+        assert (v["effect"], v["joints"]) == (first["effect"], first["joints"])
+        assert v["effects"][0]["effect"] == first["effect"] and v["shrink"] >= first["shrink"] - 1e-9
+        # forward selection: each entry's share of the nominal gap, down to the combined shrink
+        assert sum(e["shrink_added"] for e in v["effects"]) == pytest.approx(v["shrink"])
+        assert v["effects"][-1]["gap_after"] == pytest.approx(gap["total"] * (1.0 - v["shrink"]))
+        assert len({e["effect"] for e in v["effects"]}) == len(v["effects"])
+        assert all(e["shrink_added"] >= sig.MIN_SHRINK for e in v["effects"][1:])
     json.dumps(doc, allow_nan=False)
 
 
@@ -180,6 +188,97 @@ def test_spool_lag_is_found(runs):
     bandwidth = bandwidth["1"] if isinstance(bandwidth, dict) else bandwidth
     assert 25.0 < bandwidth < 60.0  # the plant's spool: 40 Hz
     assert doc["where"]["subsystem"] in ("valve_flow", "chamber")
+
+
+# --------------------------------------------------------------------------- known baseline
+
+BENCH_KNOWN = ["valve_dynamics", "friction"]  # the bench plant: the datasheet spool, MODEL.md §7.1's seals
+
+
+@pytest.fixture(scope="module")
+def bench_runs(tmp_path_factory) -> dict[str, list[Path]]:
+    """Runs of the bench plant (40 Hz spool, seal friction, the 10 mA driver): a torque sine
+    with the arm held and the first 6 s of the E3 trajectory; with no hidden effect, and with a
+    1.5 kg payload hidden."""
+    from lab.sim import motion_experiments as mx
+
+    d = tmp_path_factory.mktemp("bench_runs")
+    out = {}
+    for name, hidden in (("plain", ()), ("payload", ("payload:mass_kg=1.5",))):
+        ps = ex.PlantSettings(valve_dynamics=True, friction=True, effects=hidden)
+        sine = ex.TorqueSineSettings(joint=1, frequency_hz=2.0, offset_nm=4.0, duration_s=3.0)
+        out[name] = [
+            _write(*ex.run_torque_sine(sine, ps, seed=11), d / f"{name}_sine.csv"),
+            _write(*mx.run_trajectory(mx.TrajectorySettings(duration_s=6.0), ps, 12), d / f"{name}_traj.csv"),
+        ]
+    return out
+
+
+def test_the_bench_plant_against_the_paper_model_shows_its_lag_and_friction(bench_runs):
+    doc = diagnose(bench_runs["plain"])
+    _check_document(doc, ["plain_sine.csv", "plain_traj.csv"])
+    assert doc["nominal"]["known"] == []
+    chosen = {e["effect"] for e in doc["verdict"]["effects"]}
+    assert chosen >= {"friction", "valve_dynamics"}, doc["verdict"]
+
+
+def test_known_baseline_gives_none_without_a_hidden_effect(bench_runs):
+    doc = diagnose(bench_runs["plain"], known=BENCH_KNOWN)
+    _check_document(doc, ["plain_sine.csv", "plain_traj.csv"])
+    nominal = doc["nominal"]
+    assert [k["effect"] for k in nominal["known"]] == BENCH_KNOWN and "known" in nominal["model"]
+    assert nominal["known"][0]["params"]["bandwidth_hz"]["1"] == 40.0
+    assert nominal["gap_without_known"] > 3 * doc["gap"]["total"]  # the known effects were most of the gap
+    v = doc["verdict"]
+    assert (v["effect"], v["effects"]) == ("none", []), v
+    assert not any(c["significant"] for c in doc["candidates"])
+
+
+def test_known_baseline_names_the_hidden_effect(bench_runs):
+    doc = diagnose(bench_runs["payload"], known=BENCH_KNOWN)
+    v = doc["verdict"]
+    assert [e["effect"] for e in v["effects"]] == ["payload"], v
+    assert v["effects"][0]["params"]["mass_kg"] == pytest.approx(1.5, rel=0.15)
+    assert v["shrink"] > 0.8
+
+
+def test_known_effects_are_parsed_like_simulate_effects():
+    params = load_params()
+    terms = known_terms(["delay:joints=2,delay_s=0.004", "driver_limit:current_limit_ma=6", "leakage:joints=1+3,cross_coeff=1e-11"], params)
+    assert [t.effect for t in terms] == ["delay", "driver_limit", "leakage"]
+    assert terms[0].params == {1: {"delay_s": 0.004}}
+    assert sorted(terms[2].params) == [0, 2] and terms[2].params[0]["cross_coeff_kg_s_pa"] == 1e-11
+    model = Model(tuple(terms))
+    i = np.full((50, 3), 8.0)
+
+    class Level:  # what Model.current reads of a chamber level
+        dt = 0.002
+        valves = ValveSet(params.valves)
+
+    Level.i = i
+    i_v = model.current(Level)
+    assert np.all(i_v[:, [0, 2]] == 6.0)  # the driver clips every joint
+    assert np.all(i_v[:2, 1] == 0.0) and np.all(i_v[3:, 1] == 6.0)  # joint 2: two rows late, then clipped
+    for bad, needle in (("nonsense", "unknown effect"), ("delay:delay_s=abc", "delay_s"), ("driver_limit:current_limit_ma=20", "(0, 10]")):
+        with pytest.raises(KnownEffectError, match="--known") as err:
+            known_terms([bad], params)
+        assert needle in str(err.value)
+
+
+def test_command_takes_known_effects_and_refuses_a_bad_one(runs, tmp_path, capsys):
+    out = tmp_path / "k"
+    rc = diag_command.run(_parse([str(runs["spool"]), "--out", str(out), "--known", "valve_dynamics", "--quiet"]))
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "baseline:" in text and "valve_dynamics" in text and "verdict: none" in text
+    doc = json.loads((out / "diagnosis.json").read_text())
+    assert doc["nominal"]["known"][0]["spec"] == "valve_dynamics"
+    bad = tmp_path / "bad"
+    rc = diag_command.run(_parse([str(runs["spool"]), "--out", str(bad), "--known", "valve_dynamics:natural_hz=-3"]))
+    assert rc == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(err) == 1 and "--known valve_dynamics:natural_hz=-3" in err[0]
+    assert not bad.exists()
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:

@@ -236,8 +236,8 @@ def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | Non
     baseline, the index of the best significant one, and the steps: each a chosen term with
     the model and gaps after it (every earlier term refitted with it)."""
     baseline = bundle.model
-    gap0 = bundle.gaps(bundle.base.sse, bundle.base_rigid)
     entries, fitted, joints = _ranked(bundle, _fit_all(bundle, say, set()), lower_floor=True)
+    gap0 = bundle.gaps(bundle.base.sse, bundle.base_rigid)  # with the floor as the ranking left it
     best = next((k for k, e in enumerate(entries) if e["significant"]), None)
     steps: list[dict] = []
     model, k, gaps = baseline, best, gap0
