@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lab.diagnosis import FORMAT, diagnose
+from lab.diagnosis import FORMAT, DiagnosisInputError, diagnose
 from lab.diagnosis import command as diag_command
 from lab.diagnosis import significance as sig
 from lab.diagnosis.bundle import Bundle
@@ -244,7 +244,9 @@ def test_known_baseline_names_the_hidden_effect(bench_runs):
 
 def test_known_effects_are_parsed_like_simulate_effects():
     params = load_params()
-    terms = known_terms(["delay:joints=2,delay_s=0.004", "driver_limit:current_limit_ma=6", "leakage:joints=1+3,cross_coeff=1e-11"], params)
+    terms = known_terms(
+        ["delay:joints=2,delay_s=0.004", "driver_limit:current_limit_ma=6", "leakage:joints=1+3,cross_coeff=1e-11"], params
+    )
     assert [t.effect for t in terms] == ["delay", "driver_limit", "leakage"]
     assert terms[0].params == {1: {"delay_s": 0.004}}
     assert sorted(terms[2].params) == [0, 2] and terms[2].params[0]["cross_coeff_kg_s_pa"] == 1e-11
@@ -259,7 +261,11 @@ def test_known_effects_are_parsed_like_simulate_effects():
     i_v = model.current(Level)
     assert np.all(i_v[:, [0, 2]] == 6.0)  # the driver clips every joint
     assert np.all(i_v[:2, 1] == 0.0) and np.all(i_v[3:, 1] == 6.0)  # joint 2: two rows late, then clipped
-    for bad, needle in (("nonsense", "unknown effect"), ("delay:delay_s=abc", "delay_s"), ("driver_limit:current_limit_ma=20", "(0, 10]")):
+    for bad, needle in (
+        ("nonsense", "unknown effect"),
+        ("delay:delay_s=abc", "delay_s"),
+        ("driver_limit:current_limit_ma=20", "(0, 10]"),
+    ):
         with pytest.raises(KnownEffectError, match="--known") as err:
             known_terms([bad], params)
         assert needle in str(err.value)
@@ -402,3 +408,76 @@ def test_valve_test_sidecar_must_match_its_current(tmp_path, capsys):
     rc = diag_command.run(_parse([str(wrong), "--out", str(tmp_path / "no")]))
     assert rc == 2 and "valve_test.current_ma" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
+
+
+def test_a_small_file_spanning_a_long_time_is_refused_before_resampling(runs, tmp_path, capsys):
+    """Issue 13 item 1: a few hundred kB whose last t is 2000 s would make a grid of a million
+    samples; it is refused with one line, exit status 2, nothing written, little memory used."""
+    import tracemalloc
+
+    from lab.diagnosis.data import MAX_GRID_SAMPLES
+
+    def stretch(c):
+        t = np.array(c["t"], dtype=float)
+        t[-1] = 2000.0
+        return {**c, "t": t}
+
+    long = _bad_copy(runs["clean"], tmp_path / "long.csv", columns=stretch)
+    assert long.stat().st_size < 1_000_000
+    tracemalloc.start()
+    with pytest.raises(DiagnosisInputError, match="grid") as err:
+        load_run(long)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 30e6, peak  # the run's own columns, not a million-sample grid
+    assert str(MAX_GRID_SAMPLES) in str(err.value) and "2000" in str(err.value)
+    out = tmp_path / "out"
+    rc = diag_command.run(_parse([str(long), "--out", str(out)]))
+    assert rc == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and "long.csv" in lines[0] and "limit" in lines[0]
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------- any data a user has
+
+
+def test_a_dashboard_recording_zip_is_diagnosed_as_it_is(tmp_path, capsys):
+    from lab.dashboard.engine import Engine
+    from lab.dashboard.settings import Settings
+
+    engine = Engine(Settings(mode="torque_sine", valve_dynamics=False, friction=False))
+    engine.advance(2000)  # 4 s at 500 Hz
+    rec = tmp_path / "recording.zip"
+    rec.write_bytes(engine.recording_zip())
+    doc = diagnose([rec])
+    names = ["recording.zip:nonlinear.csv", "recording.zip:proportional.csv"]
+    _check_document(doc, names)
+    split = doc["fitted_and_held_out"]
+    assert [s["run"] for s in split] == names and all(s["fitted_s"][1] == s["held_out_s"][0] > 2.0 for s in split)
+    assert doc["verdict"]["effect"] == "none", doc["verdict"]  # the ideal plant: nothing to find
+    # a zip whose run breaks LOG_FORMAT.md is named with its member; nothing is written
+    import zipfile
+
+    bad = tmp_path / "bad.zip"
+    with zipfile.ZipFile(rec) as z, zipfile.ZipFile(bad, "w") as out:
+        for m in z.namelist():
+            data = z.read(m)
+            out.writestr(m, data.replace(b"pneumatic-arm-log/1", b"other/1") if m == "proportional.json" else data)
+    rc = diag_command.run(_parse([str(bad), "--out", str(tmp_path / "no")]))
+    assert rc == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert len(err) == 1 and "bad.zip:proportional" in err[0], err
+    assert not (tmp_path / "no").exists()
+
+
+def test_a_single_hybrid_force_run_is_diagnosed_with_its_tip_force(tmp_path):
+    from lab.sim import motion_experiments as mx
+
+    res, meta = mx.run_hybrid_force(mx.HybridSettings(duration_s=5.0), ex.PlantSettings(), 5)
+    doc = diagnose([_write(res, meta, tmp_path / "press.csv")])
+    _check_document(doc, ["press.csv"])
+    assert doc["fitted_and_held_out"][0]["levels"] == ["chamber", "rigid_body", "tip_force"]
+    assert doc["gap"]["by_subsystem"]["tip_force"] is not None
+    assert doc["verdict"]["effect"] == "none", doc["verdict"]
+    assert "contact_samples" in doc["coverage"]["exercised"] and doc["coverage"]["exercised"]["contact_samples"] > 0

@@ -20,7 +20,13 @@ from lab.errors import LogFormatError
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``python -m lab diagnose``."""
-    parser.add_argument("runs", nargs="+", type=Path, metavar="RUN.csv", help="runs in LOG_FORMAT.md (sidecars beside them)")
+    parser.add_argument(
+        "runs",
+        nargs="+",
+        type=Path,
+        metavar="RUN.csv",
+        help="runs in LOG_FORMAT.md (sidecars beside them), or zips of runs as the dashboard records them",
+    )
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="writes DIR/diagnosis.json and DIR/report.html")
     parser.add_argument(
         "--known",

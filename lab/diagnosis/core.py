@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from lab.diagnosis import candidates as cands
+from lab.diagnosis import coverage as coverage_mod
 from lab.diagnosis import where as where_mod
 from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.candidates import Candidate
-from lab.diagnosis.data import FIT_FRACTION, RunData, load_run
+from lab.diagnosis.data import FIT_FRACTION, RunData, load_inputs
 from lab.diagnosis.model import Model, known_terms, params_json
 from lab.diagnosis.significance import MIN_SHRINK
 from lab.diagnosis.significance import HeldOutTest as Test
@@ -169,10 +170,8 @@ def diagnose(
     paths = [Path(p) for p in run_paths]
     if not paths:
         raise ValueError("no runs given")
-    runs = []
-    for p in paths:
-        say(f"reading {p}")
-        runs.append(load_run(p))
+    say(f"reading {len(paths)} file(s)")
+    runs = load_inputs(paths)
     rates = {round(r.dt, 9) for r in runs}
     result, details = _diagnose_runs(runs, params, say, baseline)
     if len(rates) > 1:
@@ -298,6 +297,21 @@ def _verdict(steps: list[dict], gap0: float) -> dict:
     return {"effect": effects[0]["effect"], "joints": effects[0]["joints"], "shrink": shrink, "effects": effects}
 
 
+def _split(bundle: Bundle, n: int) -> dict:
+    """Which part of run ``n`` was fitted and which held out, and the levels it feeds."""
+    r, g = bundle.runs[n], bundle.rigids[n]
+    t_split = float(r.t[r.n_fit]) if r.n_fit < r.n else float(r.t[-1])
+    levels = ["chamber"] + (["rigid_body"] if g.usable else []) + (["tip_force"] if g.usable and g.in_contact.any() else [])
+    return {
+        "run": r.name,
+        "experiment": r.experiment,
+        "fitted_s": [0.0, t_split],
+        "held_out_s": [t_split, float(r.t[-1])],
+        "levels": levels,
+        "moving_joints": [j + 1 for j in r.free],
+    }
+
+
 def _nominal_entry(bundle: Bundle) -> dict:
     known = bundle.model.describe()
     name = "MODEL.md's paper model with ROBOT_SPEC.md's numbers"
@@ -312,12 +326,17 @@ def _diagnose_runs(runs: list[RunData], params: RobotParams, say, baseline: Mode
     bundle = Bundle(runs, params, progress=say, model=baseline)
     entries, fitted, best, steps = _select(bundle, say)
     base = bundle.gaps(bundle.base.sse, bundle.base_rigid)
+    verdict = _verdict(steps, base["total"])
+    say("coverage: what the runs could show")
+    skip = {t.effect for t in bundle.model.terms} | {e["effect"] for e in verdict["effects"]}
+    verdict["not_exercised"], table, exercised = coverage_mod.coverage(bundle, skip)
     say("where: bands and operating conditions")
     where = where_mod.locate(bundle, base)
     result = {
         "format": FORMAT,
         "runs": [r.name for r in runs],
         "validation": validation_text(runs),
+        "fitted_and_held_out": [_split(bundle, n) for n in range(len(runs))],
         "nominal": _nominal_entry(bundle),
         "gap": {
             "metric": METRIC,
@@ -327,7 +346,8 @@ def _diagnose_runs(runs: list[RunData], params: RobotParams, say, baseline: Mode
         },
         "where": where,
         "candidates": entries,
-        "verdict": _verdict(steps, base["total"]),
+        "verdict": verdict,
+        "coverage": {"exercised": exercised, "effects": table},
     }
     details = {"bundle": bundle, "candidates": fitted, "best": best, "nominal": base, "steps": steps}
     return _plain(result), details

@@ -5,7 +5,9 @@ diagnosis needs (each failure is a :class:`DiagnosisInputError`, a
 :class:`~lab.errors.LogFormatError` whose one-line message names the file):
 
 - the robot must be ``pneumatic_3r`` (the only arm whose chambers and links are known);
-- the run must last at least :data:`MIN_DURATION_S` and hold :data:`MIN_SAMPLES` rows;
+- the run must last at least :data:`MIN_DURATION_S` and hold :data:`MIN_SAMPLES` rows, and
+  its duration over its median row spacing must stay within :data:`MAX_GRID_SAMPLES` (checked
+  before anything is resampled: a small file whose last ``t`` is far out is refused at once);
 - the sidecar must match the CSV: its ``sample_rate_hz`` within 5 % of the rows' median rate,
   every ``locked_joints`` entry still (its encoder moves less than :data:`LOCKED_TOL_RAD`), a
   valve test's joint locked and its ``current_ma`` the current actually logged on that joint;
@@ -18,6 +20,8 @@ resampled onto the median spacing (signals linearly, the held currents as held).
 
 from __future__ import annotations
 
+import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -34,6 +38,12 @@ MIN_SAMPLES = 200  #: fewest rows it accepts
 RATE_TOL = 0.05  #: sidecar rate vs the rows' median rate, relative
 JITTER_TOL = 0.05  #: row-spacing jitter beyond which a run is resampled, relative
 LOCKED_TOL_RAD = 2e-3  #: a locked joint's encoder may wander this much [rad]
+#: most samples one run may put on the diagnosis's uniform grid (duration / median spacing):
+#: 200 s at 500 Hz; a diagnosis holds about 20 kB per sample (chamber windows, candidates)
+MAX_GRID_SAMPLES = 100_000
+MAX_BUNDLE_SAMPLES = 150_000  #: most samples of all runs of one diagnosis together (5 min at 500 Hz)
+MAX_ZIP_MEMBERS = 64  #: entries of a zip of runs (a dashboard recording holds 2-4)
+MAX_ZIP_BYTES = 200_000_000  #: bytes a zip of runs may unpack to, counted as it is read
 FIT_FRACTION = 0.7  #: the first 70 % of each run is fitted, the rest held out
 
 
@@ -81,10 +91,11 @@ class RunData:
     dt: float  #: sample spacing [s]
     resampled: bool = False
     notes: list[str] = field(default_factory=list)
+    label: str | None = None  #: the name shown for a run read from a zip ("rec.zip:run.csv")
 
     @property
     def name(self) -> str:
-        return self.path.name
+        return self.label or self.path.name
 
     @property
     def n(self) -> int:
@@ -156,6 +167,14 @@ def from_run(run: Run) -> RunData:
         )
     steps = np.diff(t)
     dt = float(np.median(steps))
+    grid_n = duration / dt + 1.0 if dt > 0 else float("inf")
+    if grid_n > MAX_GRID_SAMPLES:  # before any resampling or window is built
+        raise _error(
+            where,
+            f"{n} rows spanning {duration:.6g} s at a median spacing of {dt:.3g} s make a grid of {grid_n:.3g} samples, "
+            f"above the diagnosis's limit of {MAX_GRID_SAMPLES} per run ({MAX_GRID_SAMPLES * dt:.4g} s at this rate): "
+            "split or shorten the run",
+        )
     rate = float(meta["sample_rate_hz"])
     if abs(1.0 / dt - rate) > RATE_TOL * rate:
         raise _error(
@@ -219,3 +238,61 @@ def from_run(run: Run) -> RunData:
 def load_run(path: str | Path) -> RunData:
     """Read and check one run; :class:`DiagnosisInputError` (or LogFormatError) names the file."""
     return from_run(read_run(Path(path)))
+
+
+def load_zip(path: str | Path) -> list[RunData]:
+    """Every run in a zip of CSV + JSON pairs (a dashboard recording as it downloads), read and
+    checked as :func:`load_run` does; members are read as streams and counted against
+    :data:`MAX_ZIP_MEMBERS` and :data:`MAX_ZIP_BYTES` before they can use the memory or disk
+    they claim. Errors name ``ZIP:member``."""
+    path = Path(path)
+    try:
+        z = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as e:
+        raise _error(path, f"not a readable zip of runs ({e})") from None
+    with z, tempfile.TemporaryDirectory(prefix="lab-diagnose-zip-") as tmp:
+        members = [m for m in z.infolist() if not m.is_dir()]
+        if len(members) > MAX_ZIP_MEMBERS:
+            raise _error(path, f"{len(members)} entries, more than the {MAX_ZIP_MEMBERS} a zip of runs may hold")
+        names: dict[str, zipfile.ZipInfo] = {}
+        for m in members:
+            name = Path(m.filename).name
+            if Path(name).suffix.lower() in (".csv", ".json") and not name.startswith("."):
+                if name in names:
+                    raise _error(path, f"two entries are named {name}")
+                names[name] = m
+        csvs = sorted(n for n in names if n.lower().endswith(".csv"))
+        if not csvs:
+            raise _error(path, "holds no .csv run")
+        total = 0
+        for name, m in names.items():
+            with z.open(m) as src, open(Path(tmp) / name, "wb") as dst:
+                while chunk := src.read(1 << 20):
+                    total += len(chunk)
+                    if total > MAX_ZIP_BYTES:
+                        raise _error(path, f"unpacks to more than {MAX_ZIP_BYTES / 1e6:.0f} MB")
+                    dst.write(chunk)
+        runs = []
+        for name in csvs:
+            try:
+                run = load_run(Path(tmp) / name)
+            except LogFormatError as e:
+                raise DiagnosisInputError(str(e).replace(str(Path(tmp)) + "/", f"{path}:")) from None
+            run.label = f"{path.name}:{name}"
+            runs.append(run)
+        return runs
+
+
+def load_inputs(paths) -> list[RunData]:
+    """The runs of ``paths``: CSV runs (sidecars beside them) and zips of runs; checked
+    together against :data:`MAX_BUNDLE_SAMPLES`."""
+    runs: list[RunData] = []
+    for p in map(Path, paths):
+        runs.extend(load_zip(p) if p.suffix.lower() == ".zip" else [load_run(p)])
+    total = sum(r.n for r in runs)
+    if total > MAX_BUNDLE_SAMPLES:
+        raise _error(
+            Path(runs[0].name) if len(runs) == 1 else Path(f"{len(runs)} runs"),
+            f"{total} samples together, above the diagnosis's limit of {MAX_BUNDLE_SAMPLES}: diagnose fewer or shorter runs",
+        )
+    return runs

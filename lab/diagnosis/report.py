@@ -21,7 +21,7 @@ from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.candidates import Candidate
 from lab.diagnosis.chamber import RATE_WINDOW_S
 from lab.diagnosis.data import savgol
-from lab.diagnosis.significance import MIN_JOINT_SHRINK, MIN_NOISE_FRACTION, Z_CRIT
+from lab.diagnosis.significance import MIN_JOINT_SHRINK, MIN_NOISE_FRACTION, MIN_SHRINK, Z_CRIT
 from lab.report_files import figures_html, png_bytes, write_texts_atomic
 
 
@@ -151,6 +151,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
     fig.tight_layout()
     figs.append(("Where the gap lies: the metric by subsystem and by joint, on held-out data", _png(fig)))
     plt.close(fig)
+    figs.append(_waterfall(plt, result, details))
     if cand is None:
         return figs
     # 2. held-out errors before / after
@@ -158,7 +159,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
     if len(t):
         fig, ax = plt.subplots(figsize=(9, 3.2))
         step = max(1, len(t) // 4000)
-        ax.plot(t[::step], before[::step], ".", ms=2, color="tab:red", label="nominal model")
+        ax.plot(t[::step], before[::step], ".", ms=2, color="tab:red", label="baseline model")
         ax.plot(t[::step], after[::step], ".", ms=2, color="tab:green", label=f"with {name}")
         unit = "Pa (error 0.5 s ahead)" if level == "chamber" else "N m"
         ax.set_ylabel(unit, fontsize=8)
@@ -233,6 +234,55 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
     return figs
 
 
+def budget(result: dict, details: dict) -> list[tuple[str, dict]]:
+    """The gap budget: (label, held-out gap by joint) from the paper's model (when effects are
+    known) through the baseline and each chosen effect."""
+    rows = []
+    if "paper_by_joint" in details:
+        rows.append(("paper model", details["paper_by_joint"]))
+    rows.append(("baseline" if result["nominal"]["known"] else "nominal", result["gap"]["by_joint"]))
+    for step in details.get("steps", []):
+        rows.append((f"+ {step['effect']}", step["gaps"]["by_joint"]))
+    return rows
+
+
+def _waterfall(plt, result: dict, details: dict) -> tuple[str, str]:
+    """One waterfall per joint: each bar is what an added effect removes of that joint's
+    held-out gap, down to what is left (the metric's zero is the sensor-noise floor)."""
+    rows = budget(result, details)
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.4), sharey=True)
+    for j, ax in enumerate(axes):
+        key = str(j + 1)
+        values = [float(r[1].get(key) or 0.0) for r in rows]
+        labels = [r[0] for r in rows]
+        x = np.arange(len(values) + 1)
+        ax.bar(x[0], values[0], color="tab:red", width=0.6)
+        ax.text(x[0], values[0], f"{values[0]:.3g}", ha="center", va="bottom", fontsize=7)
+        for k in range(1, len(values)):
+            drop = values[k - 1] - values[k]
+            ax.bar(x[k], -drop, bottom=values[k - 1], color="tab:green" if drop >= 0 else "tab:gray", width=0.6)
+            ax.text(x[k], max(values[k - 1], values[k]), f"-{drop:.3g}", ha="center", va="bottom", fontsize=7)
+        ax.bar(x[-1], values[-1], color="tab:blue", width=0.6)
+        ax.text(x[-1], values[-1], f"{values[-1]:.3g}", ha="center", va="bottom", fontsize=7)
+        ax.axhline(0.0, color="k", lw=0.8, ls="--")
+        ax.set_xticks(x, labels + ["left"], rotation=35, ha="right", fontsize=7)
+        ax.set_title(f"J{key}", fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+        ax.tick_params(labelsize=7)
+    axes[0].set_ylabel("held-out gap (0 = sensor noise)", fontsize=8)
+    fig.tight_layout()
+    png = _png(fig)
+    plt.close(fig)
+    cap = (
+        "Gap budget per joint: "
+        + "; ".join(f"J{j + 1} " + " → ".join(f"{float(r[1].get(str(j + 1)) or 0.0):.3g}" for r in rows) for j in range(3))
+        + " ("
+        + " → ".join(r[0] for r in rows)
+        + "; the dashed line is the sensor-noise floor)"
+    )
+    return cap, png
+
+
 def _fmt(x) -> str:
     if x is None:
         return "–"
@@ -258,12 +308,53 @@ def report_html(result: dict, details: dict) -> str:
     joints = "".join(f"<tr><td>J{e(k)}</td><td>{_fmt(x)}</td></tr>" for k, x in gap["by_joint"].items())
     figs = figures_html(figures(result, details))
     notes = "".join(f"<li>{e(n)}</li>" for n in result.get("notes", []))
-    verdict = (
-        "<p><b>none</b>: no candidate improves the held-out predictions beyond what sensor noise and its free "
-        "parameters would give.</p>"
-        if v["effect"] == "none"
-        else f"<p><b>{e(v['effect'])}</b> on joint(s) {e(', '.join(map(str, v['joints'])) or 'all')}: "
-        f"the gap shrinks by {100 * v['shrink']:.0f} % on held-out data.</p>"
+    missing = v.get("not_exercised", [])
+    if v["effect"] == "none":
+        verdict = (
+            "<p><b>none</b>: no candidate improves the held-out predictions beyond what sensor noise and its free "
+            "parameters would give" + (": none that these runs can show (see below)" if missing else "") + ".</p>"
+        )
+    else:
+        chosen = "".join(
+            f"<tr><td>{k + 1}</td><td>{e(x['effect'])}</td><td>{e(', '.join(map(str, x['joints'])) or 'all')}</td>"
+            f"<td>{_fmt(x['params'])}</td><td>{_fmt(x['gap_after'])}</td><td>{_fmt(x['shrink_added'])}</td></tr>"
+            for k, x in enumerate(v["effects"])
+        )
+        verdict = (
+            f"<p><b>{e(' + '.join(x['effect'] for x in v['effects']))}</b>: together they shrink the gap by "
+            f"{100 * v['shrink']:.0f} % on held-out data (forward selection: each added on top of the earlier ones, "
+            "all refitted together, kept only while its addition is significant on held-out data).</p>"
+            "<table><tr><th>#</th><th>effect</th><th>joints</th><th>parameters</th><th>gap after</th>"
+            f"<th>share of the gap removed</th></tr>{chosen}</table>"
+        )
+    if missing:
+        verdict += (
+            "<p>Effects these runs could not reveal even if present:</p><ul>"
+            + "".join(f"<li><b>{e(m['effect'])}</b>: {e(m['reason'])}</li>" for m in missing)
+            + "</ul>"
+        )
+    nominal = result["nominal"]
+    known = "".join(
+        f"<li>{e(k['effect'])} on joint(s) {e(', '.join(map(str, k['joints'])) or 'all')}: {_fmt(k['params'])}</li>"
+        for k in nominal["known"]
+    )
+    baseline = f"<p>{e(nominal['model'])}.</p>" + (
+        f"<p>Known effects in the baseline:</p><ul>{known}</ul><p>Gap of the paper's model without them: "
+        f"{_fmt(nominal.get('gap_without_known'))}.</p>"
+        if known
+        else ""
+    )
+    cov = result.get("coverage", {})
+    cov_rows = "".join(
+        f"<tr><td>{e(r['effect'])}</td><td>{e(r['smallest'])}</td><td>{_fmt(r['z'])}</td>"
+        f"<td>{e(', '.join(map(str, r['detectable_on_joints'])) or 'no')}</td></tr>"
+        for r in cov.get("effects", [])
+    )
+    exercised = "".join(f"<tr><td>{e(k)}</td><td>{_fmt(x)}</td></tr>" for k, x in cov.get("exercised", {}).items())
+    fitted = "".join(
+        f"<li>{e(x['run'])} ({e(x['experiment'])}): fitted {x['fitted_s'][0]:.2f}-{x['fitted_s'][1]:.2f} s, held out "
+        f"{x['held_out_s'][0]:.2f}-{x['held_out_s'][1]:.2f} s; levels {e(', '.join(x['levels']))}</li>"
+        for x in result.get("fitted_and_held_out", [])
     )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>Sim-to-real diagnosis</title>
@@ -272,7 +363,9 @@ table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;paddi
 img{{max-width:100%}}figcaption{{font-size:.9em;color:#444}}</style></head><body>
 <h1>Sim-to-real diagnosis</h1>
 <p>Runs: {e(", ".join(result["runs"]))}. Validation: {e(result["validation"])}.</p>
+{"<ul>" + fitted + "</ul>" if fitted else ""}
 <h2>Verdict</h2>{verdict}
+<h2>Baseline model</h2>{baseline}
 <h2>Where</h2><p>Subsystem <b>{e(str(where["subsystem"]))}</b>, joint(s) {e(str(where["joints"]))},
 band {e(str(where["band_hz"]))} Hz, condition: {e(str(where["condition"]))}.</p>
 <h2>Gap</h2><p>Metric: {e(gap["metric"])}. Total: <b>{_fmt(gap["total"])}</b>.</p>
@@ -281,6 +374,12 @@ band {e(str(where["band_hz"]))} Hz, condition: {e(str(where["condition"]))}.</p>
 <h2>Candidates (best first)</h2>
 <table><tr><th>effect</th><th>joints</th><th>fitted parameters</th><th>gap before</th><th>gap after</th><th>shrink</th>
 <th>significant</th><th>z</th></tr>{cands}</table>
+<h2>Coverage: what the runs could show</h2>
+<p>Each effect's smallest plausible size put on top of the baseline on these runs' own inputs, and the z the
+held-out test would expect if it were there (z = &Sigma;d<sup>2</sup> / (2 sd), from the noise algebra):
+below {Z_CRIT:g} on every joint, the runs could not have shown it.</p>
+<table><tr><th>effect</th><th>smallest plausible size</th><th>expected z</th><th>detectable on joints</th></tr>{cov_rows}</table>
+<table><tr><th>the runs exercise</th><th></th></tr>{exercised}</table>
 <h2>Method</h2>
 <ul>
 <li><b>Chamber level</b> (valve flow and chamber): from the start of every 0.5 s window, the six chamber
@@ -298,7 +397,12 @@ compared with its exact distribution if the nominal model were right (mean -&Sig
 parameters on fresh noise; variance 4 Var&lang;n, d&rang; from the estimated sensor noise through the known filters):
 z = D / (2 sd) &ge; {Z_CRIT:g}, and the candidate must shrink its joint's gap by at least
 {100 * MIN_JOINT_SHRINK:.0f} % and remove at
-least {100 * MIN_NOISE_FRACTION:.0f} % of the noise power of the tested data. A joint's own effect is tested joint by joint.</li>
+least {100 * MIN_NOISE_FRACTION:.0f} % of the noise power of the tested data. A joint's own effect is tested joint by joint.
+Significant also means a practical size: at least {100 * MIN_SHRINK:.0f} % of the total gap removed.</li>
+<li><b>Several effects</b>: forward selection. The best significant candidate joins the model; every candidate left
+is fitted again on top of it, tested the same way against the model so far, and the best significant one joins if it
+removes at least {100 * MIN_SHRINK:.0f} % of the baseline's gap; the earlier effects are then refitted with the new
+one held (interactions), and so on.</li>
 </ul>
 {"<h2>Notes</h2><ul>" + notes + "</ul>" if notes else ""}
 {figs}

@@ -28,6 +28,18 @@ _DRAWS = {
     "payload": lambda r, j: f"payload:mass_kg={r.uniform(0.5, 3.0):.2f}",
 }
 MYSTERY_EFFECTS = tuple(_DRAWS)
+#: the weakest each draw can give, on every joint: the smallest plausible size of each effect
+#: (the diagnosis's coverage asks whether the runs could have shown it)
+SMALLEST = {
+    "friction": "friction:coulomb_nm=1.3+1.3+0.6,static_nm=1.3+1.3+0.6,viscous_nm_s=0",
+    "valve_dynamics": "valve_dynamics:natural_hz=40",
+    "flow_saturation": "flow_saturation:i_sat_ma=7",
+    "supply_pressure_drop": "supply_pressure_drop:volume_m3=1.5e-3",
+    "heat_transfer": "heat_transfer:film_w_m2_k=10",
+    "leakage": "leakage:cross_coeff=2e-12",
+    "delay": "delay:delay_s=0.002",
+    "payload": "payload:mass_kg=0.5",
+}
 
 
 @dataclass(frozen=True)
