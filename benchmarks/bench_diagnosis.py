@@ -1,8 +1,9 @@
-"""Diagnosis speed: a 7-run bundle, about 40 s of data at 500 Hz (issue "Diagnosis": under 60 s).
+"""Diagnosis speed: a 14-run bundle (issue 11: <= 60 s with forward selection on).
 
-Simulates the bundle once (three torque sines, the E3 trajectory, a hybrid-force run, a fill
-and an exhaust valve test; the plant with a 40 Hz spool unless ``--clean``), then times
-``python -m lab diagnose`` on it, the report included, and prints the seconds.
+Simulates the bundle once (three torque sines, the E3 trajectory and ten valve tests, fills
+and exhausts on every joint at several currents; the plant with a 40 Hz spool unless
+``--clean``), then times ``python -m lab diagnose`` on it (forward selection, coverage and the
+report included) and prints the seconds, the verdict and the peak memory.
 
     python benchmarks/bench_diagnosis.py [--repeats 1] [--clean] [--keep DIR]
 """
@@ -10,6 +11,8 @@ and an exhaust valve test; the plant with a 40 Hz spool unless ``--clean``), the
 from __future__ import annotations
 
 import argparse
+import json
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -18,6 +21,20 @@ from lab.diagnosis import command
 from lab.logs import write_run
 from lab.sim import experiments as ex
 from lab.sim import motion_experiments as mx
+
+#: (experiment, joint, chamber, current [mA]) of the bundle's ten valve tests
+VALVE_TESTS = [
+    ("valve_fill", 1, "a", 6.0),
+    ("valve_fill", 2, "b", 3.0),
+    ("valve_fill", 3, "a", 8.0),
+    ("valve_fill", 1, "b", 4.0),
+    ("valve_fill", 2, "a", 9.0),
+    ("valve_exhaust", 1, "a", 8.0),
+    ("valve_exhaust", 2, "b", 6.0),
+    ("valve_exhaust", 3, "a", 5.0),
+    ("valve_exhaust", 3, "b", 9.0),
+    ("valve_exhaust", 2, "a", 2.0),
+]
 
 
 def make_bundle(out: Path, clean: bool) -> list[Path]:
@@ -36,13 +53,10 @@ def make_bundle(out: Path, clean: bool) -> list[Path]:
             ex.run_torque_sine(ex.TorqueSineSettings(joint=3, amplitude_nm=5.0, frequency_hz=5.0, duration_s=6.0), ps, 3),
         ),
         ("trajectory", mx.run_trajectory(mx.TrajectorySettings(), ps, 4)),
-        ("hybrid_50n", mx.run_hybrid_force(mx.HybridSettings(duration_s=5.0), ps, 5)),
-        ("fill_j1_6ma", ex.run_valve_test("valve_fill", ex.ValveTestSettings(joint=1, current_ma=6.0, duration_s=2.5), ps, 6)),
-        (
-            "exhaust_j2_8ma",
-            ex.run_valve_test("valve_exhaust", ex.ValveTestSettings(joint=2, current_ma=8.0, duration_s=2.5), ps, 7),
-        ),
     ]
+    for k, (kind, joint, chamber, current) in enumerate(VALVE_TESTS):
+        test = ex.ValveTestSettings(joint=joint, chamber=chamber, current_ma=current, duration_s=2.5)
+        runs.append((f"{kind.split('_')[1]}_j{joint}{chamber}_{current:.0f}ma", ex.run_valve_test(kind, test, ps, 10 + k)))
     paths = []
     for name, (result, meta) in runs:
         path = out / f"{name}.csv"
@@ -73,7 +87,15 @@ def main() -> None:
             rc = command.run(ns)
             times.append(time.perf_counter() - t)
             assert rc == 0
-        print(f"diagnose (7 runs, {seconds:.1f} s at 500 Hz, report included): best {min(times):.1f} s of {args.repeats}")
+        doc = json.loads((root / "diagnosis0" / "diagnosis.json").read_text())
+        v = doc["verdict"]
+        chosen = ", ".join(f"{e['effect']} {e['joints']}" for e in v["effects"]) or "none"
+        print(f"verdict: {chosen}, combined shrink {v['shrink']:.2f}; not exercised: {[e['effect'] for e in v['not_exercised']]}")
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        print(
+            f"diagnose ({len(paths)} runs, {seconds:.1f} s at 500 Hz, forward selection, coverage and report included): "
+            f"best {min(times):.1f} s of {args.repeats}; peak RSS {peak_mb:.0f} MB"
+        )
 
 
 if __name__ == "__main__":

@@ -164,7 +164,7 @@ def _check_document(doc: dict, run_names: list[str]) -> None:
         assert sum(e["shrink_added"] for e in v["effects"]) == pytest.approx(v["shrink"])
         assert v["effects"][-1]["gap_after"] == pytest.approx(gap["total"] * (1.0 - v["shrink"]))
         assert len({e["effect"] for e in v["effects"]}) == len(v["effects"])
-        assert all(e["shrink_added"] >= sig.MIN_SHRINK for e in v["effects"][1:])
+        assert all(e["shrink_added"] > 0.0 for e in v["effects"])
     json.dumps(doc, allow_nan=False)
 
 

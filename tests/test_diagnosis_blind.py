@@ -281,13 +281,17 @@ class LinearRegulator(SupplyPressureDrop):
         de[0] = p.air.r_gas_j_per_kg_k * p.air.t_supply_k / self.volume_m3 * (reg - drawn / cpt)
 
 
-def draw_case(kind: str, variant: int, seed: int) -> tuple[tuple, tuple[int, ...], str]:
-    """(plant effects, the joints it acts on, a description) of one case, drawn from ``seed``."""
+def draw_case(kind: str, variant: int, seed: int, joints: tuple[int, ...] | None = None) -> tuple[tuple, tuple[int, ...], str]:
+    """(plant effects, the joints it acts on, a description) of one case, drawn from ``seed``
+    (``joints``: the joints of a joint's own effect, else drawn)."""
+    if "+" in kind:
+        return draw_pair(kind, variant, seed)
     rng = np.random.default_rng(seed)
     params = load_params()
     r = np.array([c.pulley_radius_m for c in params.cylinders])
     nj = rng.choice([1, 2], p=[0.6, 0.4])
-    joints = tuple(sorted(int(j) for j in rng.choice([1, 2, 3], size=nj, replace=False)))
+    drawn = tuple(sorted(int(j) for j in rng.choice([1, 2, 3], size=nj, replace=False)))
+    joints = drawn if joints is None else joints
     u = rng.uniform
     if kind == "none":
         return (), (), "no effect"
@@ -340,10 +344,28 @@ def draw_case(kind: str, variant: int, seed: int) -> tuple[tuple, tuple[int, ...
     return (eff,), joints, repr(eff)
 
 
+def draw_pair(kinds: str, variant: int, seed: int) -> tuple[tuple, dict, str]:
+    """Two effects at once (``"a+b"``), each drawn as a single case; two joint's-own effects go
+    on different joints (so that each joint's behaviour has one cause, and a delay is not
+    hidden by a spool that reads the undelayed command). Returns (effects, {effect: joints},
+    description)."""
+    a, b = kinds.split("+")
+    rng = np.random.default_rng(seed + 7919)
+    ja, jb = (int(j) for j in rng.choice([1, 2, 3], size=2, replace=False))
+    effects, truth, desc = (), {}, []
+    for kind, j, s in ((a, ja, seed), (b, jb, seed + 5000)):
+        eff, joints, d = draw_case(kind, variant, s, joints=(j,) if kind in PER_JOINT else None)
+        effects += eff
+        truth[kind] = list(joints)
+        desc.append(d)
+    return effects, truth, " + ".join(desc)
+
+
 def make_case(case: tuple, out_dir: str) -> dict:
     """Simulate one case's runs into ``out_dir``; return what the diagnoser must not see."""
     kind, variant, seed, drop_ps = case
     effects, joints, desc = draw_case(kind, variant, seed)
+    joints = joints if isinstance(joints, dict) else list(joints)
     ps = ex.PlantSettings(substeps=4)
     files = []
     for name, runner in (("torque", torque_all), ("traj", trajectory)):
@@ -357,7 +379,7 @@ def make_case(case: tuple, out_dir: str) -> dict:
         path = os.path.join(out_dir, f"{kind}_{variant}_{seed}_{name}.csv")
         write_run(path, cols, meta)
         files.append(path)
-    return {"kind": kind, "variant": variant, "seed": seed, "joints": list(joints), "desc": desc, "files": files}
+    return {"kind": kind, "variant": variant, "seed": seed, "joints": joints, "desc": desc, "files": files}
 
 
 def _diagnose(files: list[str]) -> dict:
@@ -393,18 +415,58 @@ CASES = [
     ("payload", 0, 81, False),
     ("payload", 0, 82, True),
 ]
+#: two withheld effects at once (forward selection), always on: (pair, variant, seed, drop ps)
+PAIR_CASES = [
+    ("friction+leakage", 0, 301, False),
+    ("valve_dynamics+payload", 0, 302, False),
+    ("heat_transfer+delay", 0, 303, False),
+    ("flow_saturation+friction", 0, 304, False),
+    ("supply_pressure_drop+payload", 0, 305, False),
+    ("leakage+valve_dynamics", 1, 306, False),
+]
+_KINDS = ("friction", "valve_dynamics", "flow_saturation", "supply_pressure_drop", "heat_transfer", "leakage", "delay", "payload")
+#: every pair of the library's effects (the long study)
+FULL_PAIRS = [
+    (f"{a}+{b}", k % 2, 400 + k, k % 5 == 2)
+    for k, (a, b) in enumerate((a, b) for i, a in enumerate(_KINDS) for b in _KINDS[i + 1 :])
+]
 VARIANTS = {"none": 1, "friction": 3, "valve_dynamics": 3, "flow_saturation": 2, "supply_pressure_drop": 2, "heat_transfer": 2}
 VARIANTS |= {"leakage": 3, "delay": 1, "payload": 1}
 FULL_CASES = [(kind, (seed // 9) % n, 1000 + seed, seed % 7 == 3) for seed, (kind, n) in enumerate(list(VARIANTS.items()) * 7)]
 
 
-def run_study(cases: list[tuple], out_dir: str) -> list[dict]:
-    """Make every case's runs, then diagnose each from its files alone (two processes)."""
+def run_study(cases: list[tuple], out_dir: str, operating: bool = False) -> list[dict]:
+    """Make every case's runs, then diagnose each from its files alone (two processes); with
+    ``operating``, also each from its trajectory run alone (``operating`` in the results)."""
     with get_context("fork").Pool(2) as pool:
         made = pool.starmap(make_case, [(c, out_dir) for c in cases])
-        docs = pool.map(_diagnose, [m["files"] for m in made])
+        docs = pool.map(_diagnose, [m["files"] for m in made] + ([[m["files"][1]] for m in made] if operating else []))
     out = []
-    for m, doc in zip(made, docs):
+    for k, (m, doc) in enumerate(zip(made, docs)):
+        if "+" in m["kind"]:
+            v = doc["verdict"]
+            out.append(
+                {
+                    **m,
+                    "verdict": v,
+                    "chosen": {e["effect"]: e["joints"] for e in v["effects"]},
+                    "exact_set": {e["effect"] for e in v["effects"]} == set(m["joints"]),
+                    "shrink": v["shrink"],
+                }
+            )
+            continue
+        if operating:
+            ov = docs[len(made) + k]["verdict"]
+            missing = {e["effect"] for e in ov["not_exercised"]}
+            m = {
+                **m,
+                "operating": {
+                    "verdict": ov["effect"],
+                    "effects": [e["effect"] for e in ov["effects"]],
+                    "not_exercised": sorted(missing),
+                    "right": ov["effect"] == m["kind"] or (ov["effect"] == "none" and m["kind"] in missing),
+                },
+            }
         by_effect = {c["effect"]: c for c in doc["candidates"]}
         v = doc["verdict"]
         right = v["effect"] == m["kind"] and (m["kind"] not in PER_JOINT or v["joints"] == m["joints"])
@@ -416,13 +478,40 @@ def run_study(cases: list[tuple], out_dir: str) -> list[dict]:
                 "right": right,
                 "true_shrink": None if true is None else true["shrink"],
                 "gap": doc["gap"]["total"],
+                "extra_effects": [e["effect"] for e in v["effects"][1:]],
                 "top": [(c["effect"], round(c["shrink"], 3), c["joints"], c["significant"]) for c in doc["candidates"][:3]],
             }
         )
     return out
 
 
+def pair_scores(results: list[dict]) -> dict:
+    pairs = [r for r in results if "+" in r["kind"]]
+    return {
+        "bundles": len(pairs),
+        "exact_sets": sum(r["exact_set"] for r in pairs),
+        "median_shrink": float(np.median([r["shrink"] for r in pairs])) if pairs else None,
+        "misses": [(r["kind"], r["seed"], sorted(r["chosen"])) for r in pairs if not r["exact_set"]],
+    }
+
+
+def operating_scores(results: list[dict]) -> dict:
+    runs = [r for r in results if "operating" in r]
+    return {
+        "cases": len(runs),
+        "right": sum(r["operating"]["right"] for r in runs),
+        "misses": [
+            (r["kind"], r["seed"], r["operating"]["verdict"], r["operating"]["not_exercised"])
+            for r in runs
+            if not r["operating"]["right"]
+        ],
+    }
+
+
 def scores(results: list[dict]) -> dict:
+    results = [r for r in results if "+" not in r["kind"]]
+    if not results:
+        return {"cases": 0}
     effect = [r for r in results if r["kind"] != "none"]
     clean = [r for r in results if r["kind"] == "none"]
     joint_cases = [r for r in effect if r["kind"] in PER_JOINT and r["verdict"]["effect"] == r["kind"]]
@@ -438,6 +527,7 @@ def scores(results: list[dict]) -> dict:
         "none_on_effect_beyond_noise": sum(r["verdict"]["effect"] == "none" and r["gap"] > beyond for r in effect),
         "beyond_noise_gap": beyond,
         "false_positives_on_clean": sum(r["verdict"]["effect"] != "none" for r in clean),
+        "cases_with_extra_effects": sum(bool(r["extra_effects"]) for r in effect),
         "clean_cases": len(clean),
     }
 
@@ -447,11 +537,19 @@ def _report(results: list[dict], path: str) -> dict:
     with open(path, "w") as f:
         json.dump({"scores": s, "cases": results}, f, indent=1, default=str)
     for r in results:
-        mark = "ok " if r["right"] else "BAD"
         v = r["verdict"]
         case = f"{r['kind']}/{r['variant']} seed {r['seed']} joints {r['joints']}"
-        print(f"{mark} {case} -> {v['effect']} {v['joints']} shrink {v['shrink']:.2f}")
+        if "+" in r["kind"]:
+            print(f"{'ok ' if r['exact_set'] else 'BAD'} {case} -> {r['chosen']} shrink {v['shrink']:.2f}")
+            continue
+        mark = "ok " if r["right"] else "BAD"
+        extra = f" (+ {', '.join(r['extra_effects'])})" if r["extra_effects"] else ""
+        op = r.get("operating")
+        tail = f"; trajectory alone: {op['verdict']} {'ok' if op['right'] else 'BAD'}" if op else ""
+        print(f"{mark} {case} -> {v['effect']} {v['joints']}{extra} shrink {v['shrink']:.2f}{tail}")
     print("scores:", s)
+    print("pairs:", pair_scores(results))
+    print("operating data only:", operating_scores(results))
     return s
 
 

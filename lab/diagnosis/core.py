@@ -91,12 +91,12 @@ def _composite(bundle: Bundle, cand: Candidate, joints: Sequence[int]) -> tuple[
     return ch, rb
 
 
-def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: float) -> tuple[dict, list[int]]:
-    """Joint tests, the chosen joints (0-based), and the candidate's entry of diagnosis.json.
+def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: float) -> tuple[dict, list[int], bool]:
+    """The candidate's entry of diagnosis.json, its joints (0-based), and whether the held-out
+    test passes (on some joint for a joint's own effect, on the arm for a whole-arm one).
 
-    Significant: the held-out test passes (on some joint for a joint's own effect, on the arm
-    for a whole-arm one) *and* the candidate shrinks the total gap by at least
-    :data:`MIN_SHRINK` (a practical size, not only a detectable one)."""
+    Significant (the entry's flag): the test passes *and* the candidate shrinks the total gap
+    by at least :data:`MIN_SHRINK` (a practical size, not only a detectable one)."""
     levels_joints = sorted({j for r in bundle.runs for j in (r.free if cand.level == "rigid" else range(3))})
     tests = {j: _test(bundle, cand, [j]) for j in levels_joints}
     if cand.per_joint:
@@ -134,7 +134,7 @@ def _score(bundle: Bundle, cand: Candidate, gap_before: float, excess_before: fl
             str(j + 1): {"z": _finite(t.z), "shrink": t.shrink, "significant": t.significant} for j, t in tests.items()
         },
     }
-    return entry, joints
+    return entry, joints, detected
 
 
 def _finite(x: float) -> float | None:
@@ -195,8 +195,9 @@ def _fit_all(bundle: Bundle, say, skip: set[str]) -> list[Candidate]:
     return out
 
 
-def _ranked(bundle: Bundle, fitted: list[Candidate], lower_floor: bool) -> tuple[list[dict], list[Candidate], list[list[int]]]:
-    """Every candidate scored against the bundle's base model, best first."""
+def _ranked(bundle: Bundle, fitted: list[Candidate], lower_floor: bool) -> tuple[list[dict], list[Candidate], list[tuple]]:
+    """Every candidate scored against the bundle's base model, best first, with (its joints,
+    whether its held-out test passes)."""
     # The chamber level's noise floor is estimated; a significant model whose held-out error
     # falls below it shows the floor was set too high: lower it to that model's level, then
     # score again (the floor cannot lie above what a model reaches).
@@ -207,7 +208,7 @@ def _ranked(bundle: Bundle, fitted: list[Candidate], lower_floor: bool) -> tuple
             break
         below = [
             bundle.chamber_gap(_composite(bundle, cand, js)[0], signed=True)
-            for cand, (e, js) in zip(fitted, scored)
+            for cand, (e, js, _) in zip(fitted, scored)
             if e["significant"] and cand.level == "chamber"
         ]
         lowest = min([0.0] + [b for b in below if b is not None])
@@ -217,7 +218,7 @@ def _ranked(bundle: Bundle, fitted: list[Candidate], lower_floor: bool) -> tuple
     # best first: the lowest held-out excess mean square (the shrink saturates at 1 once a
     # candidate brings the error down to the noise; the excess keeps ranking below it)
     order = sorted(range(len(scored)), key=lambda k: (scored[k][0]["excess_after"], scored[k][0]["effect"]))
-    return [scored[k][0] for k in order], [fitted[k] for k in order], [scored[k][1] for k in order]
+    return [scored[k][0] for k in order], [fitted[k] for k in order], [scored[k][1:] for k in order]
 
 
 def _refit(bundle: Bundle, model: Model, term, say):
@@ -243,7 +244,7 @@ def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | Non
     round_entries, round_fitted, round_joints = entries, fitted, joints
     while k is not None and len(steps) < MAX_EFFECTS:
         e = round_entries[k]
-        term = round_fitted[k].term.on(round_joints[k])
+        term = round_fitted[k].term.on(round_joints[k][0])
         added = model.plus(term)
         bundle.set_model(added)
         plain = bundle.gaps(bundle.base.sse, bundle.base_rigid)
@@ -264,13 +265,11 @@ def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | Non
             break
         say("testing the further candidates on the held-out data")
         round_entries, round_fitted, round_joints = _ranked(bundle, round_fitted, lower_floor=False)
+        # an addition is kept while its own held-out test passes (z, and its share of the
+        # joints' own gap and of the noise power): its share of the *total* gap may be small
+        # when the effects already chosen leave a larger remainder elsewhere
         k = next(
-            (
-                i
-                for i, r in enumerate(round_entries)
-                if r["significant"] and gap0["total"] > 0 and (gaps["total"] - r["gap_after"]) / gap0["total"] >= MIN_SHRINK
-            ),
-            None,
+            (i for i, (_, passed) in enumerate(round_joints) if passed and round_entries[i]["gap_after"] < gaps["total"]), None
         )
     bundle.set_model(baseline)
     return entries, fitted, best, steps

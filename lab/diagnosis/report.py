@@ -251,6 +251,8 @@ def _waterfall(plt, result: dict, details: dict) -> tuple[str, str]:
     held-out gap, down to what is left (the metric's zero is the sensor-noise floor)."""
     rows = budget(result, details)
     fig, axes = plt.subplots(1, 3, figsize=(10, 3.4), sharey=True)
+    top = max([float(r[1].get(str(j + 1)) or 0.0) for r in rows for j in range(3)] + [1e-6])
+    axes[0].set_ylim(0.0, 1.15 * top)
     for j, ax in enumerate(axes):
         key = str(j + 1)
         values = [float(r[1].get(key) or 0.0) for r in rows]
@@ -400,9 +402,8 @@ z = D / (2 sd) &ge; {Z_CRIT:g}, and the candidate must shrink its joint's gap by
 least {100 * MIN_NOISE_FRACTION:.0f} % of the noise power of the tested data. A joint's own effect is tested joint by joint.
 Significant also means a practical size: at least {100 * MIN_SHRINK:.0f} % of the total gap removed.</li>
 <li><b>Several effects</b>: forward selection. The best significant candidate joins the model; every candidate left
-is fitted again on top of it, tested the same way against the model so far, and the best significant one joins if it
-removes at least {100 * MIN_SHRINK:.0f} % of the baseline's gap; the earlier effects are then refitted with the new
-one held (interactions), and so on.</li>
+is fitted again on top of it and tested the same way against the model so far (the held-out test on its joints); the
+best one that passes joins, the earlier effects are then refitted with the new one held (interactions), and so on.</li>
 </ul>
 {"<h2>Notes</h2><ul>" + notes + "</ul>" if notes else ""}
 {figs}

@@ -22,8 +22,9 @@ own gap by at least :data:`MIN_JOINT_SHRINK` and removes at least :data:`MIN_NOI
 of the noise power of the data it was tested on. A candidate is then *significant* (in
 diagnosis.json) when it passes that test and shrinks the total gap by at least
 :data:`MIN_SHRINK` (so a detectable but negligible improvement, say a shrink of 0.01, is
-not called significant); in forward selection, each addition must also remove at least
-:data:`MIN_SHRINK` of the baseline's gap.
+not called significant). In forward selection an addition is kept while its own held-out
+test passes against the model chosen so far: its share of the *total* gap can be small when
+the effects already chosen leave a larger remainder on other joints or levels.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from dataclasses import dataclass
 Z_CRIT = 4.0
 MIN_JOINT_SHRINK = 0.2
 MIN_NOISE_FRACTION = 0.02
-MIN_SHRINK = 0.03  #: least share of the total gap a significant candidate (or addition) removes
+MIN_SHRINK = 0.03  #: least share of the total gap a significant candidate removes
 
 
 @dataclass(frozen=True)
