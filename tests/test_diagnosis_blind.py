@@ -13,8 +13,9 @@ candidate: friction with an exponential Stribeck curve or a LuGre presliding sta
 or third-order valve filter; a soft (tanh) flow saturation; a regulator that also vents; a
 film coefficient that grows with the piston's speed; a laminar (P^2) leak.
 
-The always-on study has 24 cases; ``DIAGNOSIS_BLIND_FULL=1`` adds a longer one (about 60
-more cases, several minutes).
+The always-on study has 24 single cases (each also diagnosed from its trajectory run alone) and six
+bundles of two effects at once; ``DIAGNOSIS_BLIND_FULL=1`` adds a longer one (about 60
+more single cases and all 28 pairs, tens of minutes).
 """
 
 from __future__ import annotations
@@ -415,6 +416,7 @@ CASES = [
     ("payload", 0, 81, False),
     ("payload", 0, 82, True),
 ]
+OPERATING_MISSES_ALLOWED = 0  #: trajectory-alone cases neither right nor rightly "not exercised"
 #: two withheld effects at once (forward selection), always on: (pair, variant, seed, drop ps)
 PAIR_CASES = [
     ("friction+leakage", 0, 301, False),
@@ -565,7 +567,7 @@ def _check(s: dict) -> None:
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> list[dict]:
     out = tmp_path_factory.mktemp("blind")
-    results = run_study(CASES, str(out))
+    results = run_study(CASES + PAIR_CASES, str(out), operating=True)
     _report(results, str(out / "scores.json"))
     return results
 
@@ -590,6 +592,23 @@ def test_blind_scores(study):
     _check(scores(study))
 
 
+def test_two_effects_at_once(study):
+    """Forward selection: the set in verdict.effects is the true set in >= 5 of 6 bundles,
+    the combined shrink's median >= 0.85 (issue 11's targets)."""
+    p = pair_scores(study)
+    assert p["bundles"] == 6
+    assert p["exact_sets"] >= 5, p
+    assert p["median_shrink"] >= 0.85, p
+
+
+def test_operating_data_only(study):
+    """From the trajectory run alone: the right effect, or none with the true effect in
+    not_exercised; none (and nothing in verdict.effects) on clean runs."""
+    o = operating_scores(study)
+    assert o["cases"] == len(CASES)
+    assert o["right"] >= o["cases"] - OPERATING_MISSES_ALLOWED, o
+
+
 def test_no_run_names_its_effect(study):
     """The diagnoser sees measurements only: no sidecar or column names the effect."""
     for r in study[:6]:
@@ -602,5 +621,7 @@ def test_no_run_names_its_effect(study):
 
 @pytest.mark.skipif(not os.environ.get("DIAGNOSIS_BLIND_FULL"), reason="long blind study: set DIAGNOSIS_BLIND_FULL=1")
 def test_blind_scores_full(tmp_path):
-    results = run_study(FULL_CASES, str(tmp_path))
+    results = run_study(FULL_CASES + FULL_PAIRS, str(tmp_path), operating=True)
     _check(_report(results, str(tmp_path / "scores.json")))
+    p = pair_scores(results)
+    assert p["exact_sets"] >= 0.75 * p["bundles"] and p["median_shrink"] >= 0.85, p

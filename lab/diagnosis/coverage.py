@@ -13,7 +13,9 @@ expect
 
 computed exactly from the noise algebra (no random draw). An effect whose expected z stays
 below :data:`Z_CRIT` on every joint (or whose change is below the test's practical floor)
-could not have been shown by these runs: it goes in ``not_exercised`` with the numbers.
+could not have been shown by these runs: it goes in ``not_exercised`` with the numbers; a
+joint's own effect that only some joints could show goes there with the ``joints`` it could
+not be seen on.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
-from lab.diagnosis.model import CHAMBER_EFFECTS, Model, known_terms
+from lab.diagnosis.model import CHAMBER_EFFECTS, WHOLE_ARM, Model, known_terms
 from lab.diagnosis.significance import MIN_NOISE_FRACTION, Z_CRIT
 from lab.sim.mystery import SMALLEST
 
@@ -143,4 +145,11 @@ def coverage(bundle: Bundle, skip: set[str]) -> tuple[list[dict], list[dict], di
         table.append(row)
         if not detectable:
             missing.append({"effect": effect, "reason": _reason(effect, ex, float(z_best))})
+        elif WHOLE_ARM not in term.params and len(detectable) < len(per):
+            # a joint's own effect these runs could show on some joints only
+            blind = sorted(j for j in per if j not in detectable)
+            z_blind = max(per[j][0] for j in blind)
+            shown = ", ".join(str(j + 1) for j in detectable)
+            reason = f"on joint(s) {', '.join(str(j + 1) for j in blind)} only: " + _reason(effect, ex, float(z_blind))
+            missing.append({"effect": effect, "joints": [j + 1 for j in blind], "reason": f"{reason} (it would show on {shown})"})
     return missing, table, ex
