@@ -21,7 +21,7 @@ from lab.diagnosis.bundle import Bundle
 from lab.diagnosis.chamber import anchor_kernel
 from lab.diagnosis.data import load_run
 from lab.diagnosis.flows import ValveSet, plant_band
-from lab.diagnosis.model import KnownEffectError, Model, known_terms
+from lab.diagnosis.model import KnownEffectError, Model, known_terms, plant_known
 from lab.diagnosis.rigid import dahl_state
 from lab.diagnosis.transforms import delayed, saturated, spool_lag
 from lab.logs import read_run, write_run
@@ -192,7 +192,7 @@ def test_spool_lag_is_found(runs):
 
 # --------------------------------------------------------------------------- known baseline
 
-BENCH_KNOWN = ["valve_dynamics", "friction"]  # the bench plant: the datasheet spool, MODEL.md §7.1's seals
+BENCH_KNOWN = plant_known()  # the bench plant: the datasheet spool, MODEL.md §7.1's seals
 
 
 @pytest.fixture(scope="module")
@@ -243,6 +243,8 @@ def test_known_baseline_names_the_hidden_effect(bench_runs):
 
 
 def test_known_effects_are_parsed_like_simulate_effects():
+    assert plant_known() == ["valve_dynamics", "friction"]
+    assert plant_known(False, True, 6.0) == ["friction", "driver_limit:current_limit_ma=6"]
     params = load_params()
     terms = known_terms(
         ["delay:joints=2,delay_s=0.004", "driver_limit:current_limit_ma=6", "leakage:joints=1+3,cross_coeff=1e-11"], params

@@ -286,3 +286,13 @@ def known_terms(specs, params: RobotParams) -> list[Term]:
             raise KnownEffectError(str(e).replace("--effect", "--known", 1)) from None
         out.append(_effect_term(eff, spec))
     return out
+
+
+def plant_known(valve_dynamics: bool = True, friction: bool = True, current_limit_ma: float = 10.0) -> list[str]:
+    """The ``known`` specifications of a plant built from PlantSettings' switches (the bench
+    plant by default): the datasheet's spool, MODEL.md §7.1's seal friction, and a driver limit
+    below the valve's 10 mA."""
+    out = (["valve_dynamics"] if valve_dynamics else []) + (["friction"] if friction else [])
+    if current_limit_ma < 10.0:
+        out.append(f"{DRIVER_LIMIT}:current_limit_ma={current_limit_ma:g}")
+    return out
