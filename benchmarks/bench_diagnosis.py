@@ -80,12 +80,13 @@ def main() -> None:
         print(f"simulated {len(paths)} runs, {seconds:.1f} s of data, in {time.perf_counter() - t0:.1f} s")
         parser2 = argparse.ArgumentParser()
         command.add_arguments(parser2)
-        times = []
+        times, cpus = [], []
         for k in range(args.repeats):
             ns = parser2.parse_args([*map(str, paths), "--out", str(root / f"diagnosis{k}"), "--quiet"])
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             rc = command.run(ns)
             times.append(time.perf_counter() - t)
+            cpus.append(time.process_time() - cpu)
             assert rc == 0
         doc = json.loads((root / "diagnosis0" / "diagnosis.json").read_text())
         v = doc["verdict"]
@@ -94,7 +95,8 @@ def main() -> None:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(
             f"diagnose ({len(paths)} runs, {seconds:.1f} s at 500 Hz, forward selection, coverage and report included): "
-            f"best {min(times):.1f} s of {args.repeats}; peak RSS {peak_mb:.0f} MB"
+            f"best {min(times):.1f} s of {args.repeats} ({min(cpus):.1f} s of CPU: the wall time on a quiet machine); "
+            f"peak RSS {peak_mb:.0f} MB"
         )
 
 

@@ -97,14 +97,18 @@ def exercise(bundle: Bundle) -> dict:
     }
 
 
-def _reason(effect: str, ex: dict, z: float) -> str:
+def _reason(effect: str, ex: dict, z: float, frac: float, joints: list[int] | None = None) -> str:
     peak = ", ".join(f"{x:.2g}" for x in ex["peak_current_ma"])
     dp = f"peak P_a - P_b {ex['peak_pressure_difference_kpa']:.0f} kPa"
     moving = ex["moving_joints"]
     motion = f"joints {moving} move at most {max(ex['peak_speed_rad_s']):.2g} rad/s"
+    held = max(ex["held_out_peak_current_ma"][j] for j in (joints or range(3)))
+    where = "those joints" if joints else "any joint"
+    limit = float(SMALLEST["flow_saturation"].split("=")[-1])
     what = {
-        "flow_saturation": f"|i| never above {max(ex['held_out_peak_current_ma']):.2f} mA on the held-out data of any joint "
-        f"(peaks {peak} mA over whole runs)",
+        "flow_saturation": f"|i| never above {held:.2f} mA on the held-out data of {where} (peaks {peak} mA over whole runs)"
+        if held < limit
+        else f"|i| beyond {limit:g} mA on the held-out data of {where} only where little air flows (peak {held:.2f} mA)",
         "valve_dynamics": f"currents too slow or too small to show a spool lag (peaks {peak} mA)",
         "delay": f"currents too slow or too small to show a delay (peaks {peak} mA)",
         "supply_pressure_drop": f"the valves draw at most {ex['peak_supply_flow_g_s']:.2g} g/s from the supply",
@@ -115,7 +119,12 @@ def _reason(effect: str, ex: dict, z: float) -> str:
         else "no joint moves in any run",
         "payload": motion if moving else "no joint moves in any run (the locks take the weight)",
     }[effect]
-    return f"{what}; its smallest plausible size ({SMALLEST[effect]}) would reach z = {z:.1f} here, below {Z_CRIT:g}"
+    if z < Z_CRIT:
+        size = f"would reach z = {z:.1f} here, below {Z_CRIT:g}"
+    else:
+        need = 100 * MIN_NOISE_FRACTION
+        size = f"would reach z = {z:.1f} but remove {100 * frac:.2g} % of the noise power (the test needs {need:g} %)"
+    return f"{what}; its smallest plausible size ({SMALLEST[effect]}) {size}"
 
 
 def coverage(bundle: Bundle, skip: set[str]) -> tuple[list[dict], list[dict], dict]:
@@ -144,12 +153,13 @@ def coverage(bundle: Bundle, skip: set[str]) -> tuple[list[dict], list[dict], di
         }
         table.append(row)
         if not detectable:
-            missing.append({"effect": effect, "reason": _reason(effect, ex, float(z_best))})
+            zj, fj = max(per.values(), default=(0.0, 0.0))
+            missing.append({"effect": effect, "reason": _reason(effect, ex, float(zj), float(fj))})
         elif WHOLE_ARM not in term.params and len(detectable) < len(per):
             # a joint's own effect these runs could show on some joints only
             blind = sorted(j for j in per if j not in detectable)
-            z_blind = max(per[j][0] for j in blind)
+            zj, fj = max(per[j] for j in blind)
             shown = ", ".join(str(j + 1) for j in detectable)
-            reason = f"on joint(s) {', '.join(str(j + 1) for j in blind)} only: " + _reason(effect, ex, float(z_blind))
+            reason = f"on joint(s) {', '.join(str(j + 1) for j in blind)}: " + _reason(effect, ex, float(zj), float(fj), blind)
             missing.append({"effect": effect, "joints": [j + 1 for j in blind], "reason": f"{reason} (it would show on {shown})"})
     return missing, table, ex
