@@ -152,6 +152,8 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
     figs.append(("Where the gap lies: the metric by subsystem and by joint, on held-out data", _png(fig)))
     plt.close(fig)
     figs.append(_waterfall(plt, result, details))
+    if result.get("coverage", {}).get("effects"):
+        figs.append(_coverage_figure(plt, result))
     if cand is None:
         return figs
     # 2. held-out errors before / after
@@ -281,6 +283,28 @@ def _waterfall(plt, result: dict, details: dict) -> tuple[str, str]:
         + " ("
         + " → ".join(r[0] for r in rows)
         + "; the dashed line is the sensor-noise floor)"
+    )
+    return cap, png
+
+
+def _coverage_figure(plt, result: dict) -> tuple[str, bytes]:
+    """The expected held-out z of each effect's smallest plausible size on these runs."""
+    rows = result["coverage"]["effects"]
+    z = [max(r["z"] if r["z"] is not None else 1e6, 1e-2) for r in rows]
+    fig, ax = plt.subplots(figsize=(9, 0.35 * len(rows) + 1.0))
+    colors = ["tab:green" if r["detectable_on_joints"] else "tab:gray" for r in rows]
+    ax.barh([r["effect"] for r in rows], z, color=colors)
+    ax.axvline(Z_CRIT, color="k", ls="--", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel(f"expected held-out z of the smallest plausible size (the test needs {Z_CRIT:g})", fontsize=8)
+    ax.tick_params(labelsize=8)
+    ax.grid(alpha=0.3, axis="x", which="both")
+    fig.tight_layout()
+    png = _png(fig)
+    plt.close(fig)
+    missing = result["verdict"].get("not_exercised", [])
+    cap = "Coverage: what these runs could show. " + (
+        "Not exercised: " + "; ".join(f"{m['effect']}: {m['reason']}" for m in missing) if missing else "Every effect could show."
     )
     return cap, png
 
