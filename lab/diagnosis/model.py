@@ -25,7 +25,7 @@ import numpy as np
 
 from lab.diagnosis import transforms
 from lab.params import RobotParams
-from lab.sim.effects import friction as friction_mod
+from lab.model.friction import stribeck_friction
 
 CHAMBER_EFFECTS = ("valve_dynamics", "delay", "flow_saturation", "heat_transfer", "leakage", "supply_pressure_drop")
 RIGID_EFFECTS = ("friction", "payload")
@@ -181,7 +181,7 @@ def friction_torque(g, j: int, p: dict) -> np.ndarray:
     qd = g.qd[:, j]
     law = p.get("law")
     if law == "stribeck":
-        return friction_mod.stribeck_friction(
+        return stribeck_friction(
             qd,
             p["coulomb_nm"],
             p["static_nm"],
