@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from lab.diagnosis import transforms
-from lab.params import RobotParams
 from lab.model.friction import stribeck_friction
+from lab.params import RobotParams
 
 CHAMBER_EFFECTS = ("valve_dynamics", "delay", "flow_saturation", "heat_transfer", "leakage", "supply_pressure_drop")
 RIGID_EFFECTS = ("friction", "payload")
