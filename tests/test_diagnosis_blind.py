@@ -573,7 +573,7 @@ def study(tmp_path_factory) -> list[dict]:
 
 
 def test_the_study_covers_every_effect(study):
-    kinds = {r["kind"] for r in study}
+    kinds = {r["kind"] for r in study if "+" not in r["kind"]}
     assert kinds == {
         "none",
         "friction",
