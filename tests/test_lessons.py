@@ -108,7 +108,7 @@ def test_a_lessons_steps_lead_to_its_objective_whatever_came_before(number):
 def test_lesson2_no_step_turns_the_realistic_valve_off():
     les = _lesson(2)
     for step in les.steps:
-        assert step.settings.get("valve_dynamics", True) and step.settings.get("current_limit", True)
+        assert step.settings.get("valve_dynamics", True) and step.settings.get("driver_limit_ma", 10.0) == 10.0
 
 
 def test_presets_are_complete_so_order_does_not_matter():
@@ -119,5 +119,5 @@ def test_presets_are_complete_so_order_does_not_matter():
     a.update(**PRESETS["Ideal valve, 5 Hz"])
     a.update(**PRESETS["Fig. 4 at 5 Hz"])
     b.update(**PRESETS["Fig. 4 at 5 Hz"])
-    assert a.settings == b.settings and a.settings.valve_dynamics and a.settings.current_limit
+    assert a.settings == b.settings and a.settings.valve_dynamics and a.settings.driver_limit_ma == 10.0
     assert complete() == {k: v for k, v in asdict(Settings()).items() if k not in SESSION_OWN}

@@ -28,7 +28,7 @@ SETTING_WORDS = {
     "p_supply_pa": "supply [kPa abs]",
     "force_n": "normal force [N]",
     "valve_dynamics": "valve dynamics",
-    "current_limit": "±10 mA limit",
+    "driver_limit_ma": "driver limit [mA]",
     "friction": "seal friction",
 }
 
