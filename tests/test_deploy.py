@@ -191,7 +191,8 @@ def test_two_pages_land_on_different_processes_isolated(tmp_path):
         later = b.messages()[n_b:]
         assert len(later) > 10  # page 1 kept receiving its frames ...
         assert not any(m.get("uuid") == track_b and m["updates"].get("visible") for m in later if m["type"] == "GuiUpdateMessage")
-        torque_b = b.uuid_of("GuiUplotMessage", title="Torque [N·m]: nonlinear (17) vs proportional, same reference")
+        torque_b = b.uuid_of("GuiUplotMessage", title="Torque [N·m]: nonlinear (17) vs proportional")
+        assert None not in (track, track_b, torque_b), "a plot title changed: the test must follow the page"
         assert any(m.get("uuid") == torque_b and "data" in m["updates"] for m in later if m["type"] == "GuiUpdateMessage")
     finally:
         for p in pages:
