@@ -16,18 +16,14 @@ import math
 import socket
 import subprocess
 import sys
-import threading
 import time
 import zipfile
 from dataclasses import fields, replace
 from pathlib import Path
 
-import msgspec.msgpack
 import numpy as np
 import pytest
-import viser
-import zstandard
-from websockets.sync.client import connect
+from page_client import PageClient  # tests/ is on sys.path (pytest's rootdir-relative import)
 
 from lab.dashboard.app import MODE_LABELS, LabServer
 from lab.dashboard.engine import Engine
@@ -235,60 +231,21 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-class FakeBrowser:
-    """A websocket client that speaks just enough of viser's protocol to be a connected client."""
+class FakeBrowser(PageClient):
+    """A connected client on ``port`` that changes inputs by their handle, as a test holds them."""
 
     def __init__(self, port: int) -> None:
-        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None, max_queue=None)
-        self.received: list[dict] = []
-        self._lock = threading.Lock()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        self.send(
-            {
-                "type": "ViewerCameraMessage",
-                "wxyz": (1.0, 0.0, 0.0, 0.0),
-                "position": (1.25, -1.05, 0.85),
-                "fov": 1.0,
-                "near": 0.01,
-                "far": 100.0,
-                "image_height": 720,
-                "image_width": 1280,
-                "look_at": (0.25, 0.0, 0.3),
-                "up_direction": (0.0, 0.0, 1.0),
-            }
-        )
-
-    def _read(self) -> None:
-        dctx = zstandard.ZstdDecompressor()
-        with contextlib.suppress(Exception):
-            while True:
-                raw = self.ws.recv()
-                n_inner = int.from_bytes(raw[0:8], "little")
-                n_comp = int.from_bytes(raw[8:16], "little")
-                inner = dctx.decompress(raw[16 : 16 + n_comp], max_output_size=n_inner)
-                batch = msgspec.msgpack.decode(inner)
-                with self._lock:
-                    self.received.extend(batch["messages"])
-
-    def send(self, message: dict) -> None:
-        self.ws.send(msgspec.msgpack.encode(message))
+        super().__init__(f"ws://127.0.0.1:{port}")
 
     def set_value(self, handle, value) -> None:
         """What a browser sends when the user changes an input."""
-        self.send({"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": {"value": value}})
+        super().set_value(handle._impl.uuid, value)
 
     def notifications(self) -> list[str]:
-        with self._lock:
-            return [m["props"]["title"] for m in self.received if m["type"] == "NotificationShowMessage"]
+        return [m["props"]["title"] for m in self.messages("NotificationShowMessage")]
 
     def markdown(self) -> list[str]:
-        with self._lock:
-            return [m["props"]["_markdown"] for m in self.received if m["type"] == "GuiMarkdownMessage"]
-
-    def close(self) -> None:
-        self.ws.close()
-        self._reader.join(timeout=5)
+        return [m["props"]["_markdown"] for m in self.messages("GuiMarkdownMessage")]
 
 
 @pytest.fixture(scope="module")
@@ -471,7 +428,7 @@ def test_record_keeps_the_last_seconds_asked_for(lab):
             assert sorted(len(z.read(n).decode().splitlines()) - 1 for n in z.namelist() if n.endswith(".csv")) == [500, 500]
         view.record(None)
         assert all(len(ch.record) >= 1000 for ch in view.engine.channels)  # the buffer stays whole
-        _wait(lambda: any(m["type"] == "FileTransferStartDownload" for m in browser.received), 5.0, "the download")
+        _wait(lambda: browser.messages("FileTransferStartDownload"), 5.0, "the download")
 
 
 def test_the_session_cap():

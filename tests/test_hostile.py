@@ -45,12 +45,7 @@ def lab():
 
 def notices(browser: FakeBrowser, title: str) -> list[str]:
     """Bodies of the notifications with this title that the browser received."""
-    with browser._lock:
-        return [
-            m["props"]["body"]
-            for m in browser.received
-            if m["type"] == "NotificationShowMessage" and m["props"]["title"] == title
-        ]
+    return [m["props"]["body"] for m in browser.messages("NotificationShowMessage") if m["props"]["title"] == title]
 
 
 def upload(browser: FakeBrowser, view, name: str, data: bytes, **kw) -> None:
