@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import re
@@ -424,6 +425,25 @@ def wait_for_server(log_path: str, proc: subprocess.Popen, timeout_s: float = 90
     raise RuntimeError(f"server.py did not start within {timeout_s:.0f} s; see {log_path}")
 
 
+@contextlib.contextmanager
+def server_process(cmd: list[str], log_path: str, cwd, env=None, stop=signal.SIGINT, stop_wait_s: float = 15.0):
+    """Start ``cmd`` (a server.py) with its output in ``log_path``, wait until it listens, yield
+    it; on leaving, ``stop`` it (SIGKILL if it outlives ``stop_wait_s``)."""
+    with open(log_path, "w") as out:
+        proc = subprocess.Popen(cmd, cwd=cwd, stdout=out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    try:
+        wait_for_server(log_path, proc)
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(stop)
+            try:
+                proc.wait(timeout=stop_wait_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
 def cpu_ticks(path: str) -> int:
     """utime + stime of a /proc/.../stat file [clock ticks]."""
     with open(path) as f:
@@ -610,21 +630,12 @@ def run_case(n: int, args: argparse.Namespace, modes: list[str]) -> dict:
     cmd = [sys.executable, "server.py", "--port", str(port), "--max-sessions", str(n + 2)]
     if args.gc_stats:
         cmd[1:1] = ["-c", GC_BOOT]
-    proc = subprocess.Popen(cmd, cwd=args.server_dir, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     result = None
     try:
-        log.flush()
-        wait_for_server(log.name, proc)
-        result = asyncio.run(drive(n, port, proc.pid, args, modes))
+        with server_process(cmd, log.name, args.server_dir) as proc:
+            result = asyncio.run(drive(n, port, proc.pid, args, modes))
         return result
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
         log.seek(0)
         text = log.read()
         if result is not None and args.gc_stats:

@@ -33,7 +33,6 @@ import os
 import shutil
 import signal
 import struct
-import subprocess
 import sys
 import tempfile
 import time
@@ -52,7 +51,7 @@ from bench_dashboard import (  # noqa: E402
     PageClient,
     free_port,
     rss_mb,
-    wait_for_server,
+    server_process,
 )
 
 RSS_GROWTH_TARGET_MB = 50.0
@@ -239,19 +238,8 @@ def main(argv: list[str] | None = None) -> int:
     env = {**os.environ, "TMPDIR": str(tmp / "server-tmp")}
     (tmp / "server-tmp").mkdir()
     cmd = [sys.executable, "server.py", "--port", str(port), "--max-sessions", str(args.sessions + 2)]
-    with open(log, "w") as out:
-        proc = subprocess.Popen(cmd, cwd=REPO, stdout=out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-    try:
-        wait_for_server(str(log), proc)
+    with server_process(cmd, str(log), REPO, env=env, stop=signal.SIGTERM, stop_wait_s=30.0) as proc:
         result = asyncio.run(drive(args, port, proc.pid))
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
     text = log.read_text()
     result["server_exit"] = proc.returncode
     result["server_tracebacks"] = text.count("Traceback")

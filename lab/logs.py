@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from lab.errors import LogFormatError
+from lab.report_files import strict_json_loads
 
 FORMAT = "pneumatic-arm-log/1"
 REQUIRED_COLUMNS: tuple[str, ...] = ("t",) + tuple(f"{name}{j}" for name in ("q", "pa", "pb", "i") for j in (1, 2, 3))
@@ -187,25 +188,12 @@ def _pressure_problem(value: float) -> str | None:
     return f"{value!r} is not an absolute pressure in Pa: expected {P_ABS_MIN_PA:g} < p < {P_ABS_MAX_PA:g}{hint}"
 
 
-def _reject_constant(name: str) -> None:
-    raise ValueError(f"{name} is not valid JSON (JSON has no NaN or Infinity)")
-
-
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"duplicate key {key!r} in a JSON object")
-        out[key] = value
-    return out
-
-
 def _parse_sidecar(text: str, where: str) -> dict:
     """Parse and check a sidecar's text; return it with the optional defaults filled in."""
     if text.startswith("\ufeff"):
         raise LogFormatError(f"{where}: starts with a UTF-8 byte-order mark; save it without BOM")
     try:
-        meta = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant)
+        meta = strict_json_loads(text)
     except json.JSONDecodeError as e:
         raise LogFormatError(f"{where}: invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except ValueError as e:  # duplicate key, NaN, Infinity

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -27,6 +26,7 @@ from lab.model.actuator import torque_nm
 from lab.model.arm import ArmModel
 from lab.model.valve import current_shape
 from lab.params import load_params
+from lab.report_files import write_text_atomic
 from lab.sim import experiments as ex
 from lab.sim import motion_experiments as mx
 
@@ -380,12 +380,6 @@ def claims_markdown(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def reproduce(out_dir: Path, quick: bool = False, log=print) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     ctx = Context(out_dir, quick, log)
@@ -397,8 +391,8 @@ def reproduce(out_dir: Path, quick: bool = False, log=print) -> dict:
     results["quick"] = quick
     rows = claims(results)
     results["claims_hold"] = all(ok for *_, ok in rows)
-    _atomic_write(out_dir / "results.json", json.dumps(results, indent=2) + "\n")
-    _atomic_write(out_dir / "claims.md", claims_markdown(rows))
+    write_text_atomic(out_dir / "results.json", json.dumps(results, indent=2) + "\n")
+    write_text_atomic(out_dir / "claims.md", claims_markdown(rows))
     return results
 
 
