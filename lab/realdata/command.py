@@ -189,10 +189,15 @@ def run_friction(args: argparse.Namespace) -> int:
     doc["skipped"] = skipped
     doc["notes"] = notes
     text = report.friction_html(analyses, doc)
+    return _write(args.out, {"friction.json": report.render_json(doc), "friction.html": text})
+
+
+def _write(out: Path, files: dict[str, str]) -> int:
+    """Write the outputs into ``out`` (all or none); the exit status."""
     try:
-        paths = report.write_outputs(args.out, {"friction.json": report.render_json(doc), "friction.html": text})
+        paths = report.write_outputs(out, files)
     except OSError as e:
-        print(f"error: {args.out}: cannot write the outputs: {e.strerror or e}", file=sys.stderr)
+        print(f"error: {out}: cannot write the outputs: {e.strerror or e}", file=sys.stderr)
         return 1
     print(f"wrote {' and '.join(map(str, paths))}")
     return 0
@@ -222,13 +227,7 @@ def run_leakage(args: argparse.Namespace) -> int:
     volume = None if args.volume_cm3 is None else args.volume_cm3 * 1e-6
     doc = report.leakage_document(analyses, args.baseline, params, volume)
     text = report.leakage_html(analyses, doc, params)
-    try:
-        paths = report.write_outputs(args.out, {"leakage.json": report.render_json(doc), "leakage.html": text})
-    except OSError as e:
-        print(f"error: {args.out}: cannot write the outputs: {e.strerror or e}", file=sys.stderr)
-        return 1
-    print(f"wrote {' and '.join(map(str, paths))}")
-    return 0
+    return _write(args.out, {"leakage.json": report.render_json(doc), "leakage.html": text})
 
 
 def run(args: argparse.Namespace) -> int:
