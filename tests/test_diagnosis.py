@@ -483,3 +483,22 @@ def test_a_single_hybrid_force_run_is_diagnosed_with_its_tip_force(tmp_path):
     assert doc["gap"]["by_subsystem"]["tip_force"] is not None
     assert doc["verdict"]["effect"] == "none", doc["verdict"]
     assert "contact_samples" in doc["coverage"]["exercised"] and doc["coverage"]["exercised"]["contact_samples"] > 0
+
+
+def test_runs_whose_time_stamps_round_to_other_window_strides_are_batched_apart(runs, tmp_path):
+    """A dashboard recording starts mid-run: its times ``t - t[0]`` carry rounding (median step
+    0.00199999999999978 s at 500 Hz), so STRIDE_S / dt rounds to 13 samples where an exact 2 ms
+    grid rounds 12.5 to 12. Simulated in one batch with such a run, the other's windows started
+    off their stride (the lesson 5 recordings were diagnosed 'leakage' with no leak in the plant)."""
+    run = read_run(runs["clean"])
+    shifted = {k: np.asarray(v) for k, v in run.columns.items()}
+    shifted["t"] = (shifted["t"] + 4.0) - 4.0
+    other = tmp_path / "recorded_mid_run.csv"
+    write_run(other, shifted, run.meta)
+    params = load_params()
+    alone = Bundle([load_run(other)], params)
+    together = Bundle([load_run(runs["clean"]), load_run(other)], params)
+    strides = [int(np.diff(c.starts[:2])[0]) for c in together.chambers]
+    assert strides == [12, 13]  # the premise: one rate, two strides
+    np.testing.assert_allclose(together.base_errors[1], alone.base_errors[0], rtol=0, atol=1e-6)
+    assert together.gaps(together.base.sse, together.base_rigid)["total"] < 0.01

@@ -73,7 +73,7 @@ class Bundle:
             self.rigids.append(RigidLevel(r, params, arm, heavy))
         groups: dict[tuple, list[int]] = {}
         for n, c in enumerate(self.chambers):
-            groups.setdefault((round(c.dt, 12), c.n_h), []).append(n)
+            groups.setdefault((round(c.dt, 12), c.n_h, c.stride), []).append(n)  # windows on one stride
         self.batches = [(ChamberBatch([self.chambers[n] for n in idx]), idx) for idx in groups.values()]
         self._heat: dict = {}
         self._supply: dict = {}

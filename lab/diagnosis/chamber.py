@@ -111,7 +111,9 @@ class ChamberLevel:
         self.sigma = noise_std(self.p - self.trend)
         self.p_anchor = self.start_values()  #: (n, 6) the nominal model's start values [Pa]
         self.n_h = max(2, int(round(horizon_s / dt)))
-        stride = max(1, int(round(STRIDE_S / dt)))
+        #: samples between window starts (runs of one rate may still differ: time stamps with
+        #: rounding put STRIDE_S / dt either side of a half, 12.5 -> 12 or 13 at 500 Hz)
+        self.stride = stride = max(1, int(round(STRIDE_S / dt)))
         lead = -(-len(self.kernel[0]) // stride) * stride  # whole strides (ChamberBatch)
         self.lead = len(self.kernel[0])
         self.starts = np.arange(lead, n - self.n_h, stride)
@@ -253,7 +255,7 @@ class ChamberLevel:
 
 
 class ChamberBatch:
-    """The windows of several runs (one sample spacing) simulated together.
+    """The windows of several runs (one sample spacing, one stride) simulated together.
 
     Each run is padded to a whole number of strides and the runs are laid end to end, so
     that every window of every run starts on the common stride; windows straddling two runs
@@ -270,10 +272,10 @@ class ChamberBatch:
         self.levels = levels
         first = levels[0]
         self.dt, self.n_h = first.dt, first.n_h
-        self.stride = int(first.starts[1] - first.starts[0]) if len(first.starts) > 1 else 1
+        self.stride = first.stride
         for lv in levels:
-            if abs(lv.dt - self.dt) > 1e-12 or lv.n_h != self.n_h:
-                raise ValueError("a chamber batch needs runs of one sample spacing")
+            if abs(lv.dt - self.dt) > 1e-12 or lv.n_h != self.n_h or lv.stride != self.stride:
+                raise ValueError("a chamber batch needs runs of one sample spacing and one window stride")
         self.offsets, lengths = [], []
         total = 0
         for lv in levels:
