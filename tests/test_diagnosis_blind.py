@@ -370,9 +370,6 @@ def make_case(case: tuple, out_dir: str) -> dict:
     ps = ex.PlantSettings(substeps=4)
     files = []
     for name, runner in (("torque", torque_all), ("traj", trajectory)):
-        for e in effects:
-            if isinstance(e, Delay):
-                e.reset()
         res, meta = runner(ps, effects, seed)
         cols = dict(res.columns)
         if drop_ps:

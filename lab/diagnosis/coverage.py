@@ -3,7 +3,7 @@
 For every effect of DIAGNOSIS.md the runs are summarised by the quantities that effect acts
 on (current range per joint, speeds and velocity reversals, contact, the flow drawn from the
 supply, held pressure differences and durations), and the effect's **smallest plausible
-size** (:data:`lab.sim.mystery.SMALLEST`, the weakest the effect library draws) is put on
+size** (:func:`lab.sim.mystery.smallest`, the weakest each registered effect draws) is put on
 top of the baseline model on the runs' own inputs. If the baseline were right and that
 effect present, the base model's held-out errors would be e = n + d, d the change the effect
 makes in the prediction, and the held-out test of :mod:`lab.diagnosis.significance` would
@@ -25,7 +25,7 @@ import numpy as np
 from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.model import CHAMBER_EFFECTS, WHOLE_ARM, Model, known_terms
 from lab.diagnosis.significance import MIN_NOISE_FRACTION, Z_CRIT
-from lab.sim.mystery import SMALLEST
+from lab.sim.mystery import smallest
 
 
 def _chamber_z(bundle: Bundle, model: Model) -> dict[int, tuple[float, float]]:
@@ -104,7 +104,7 @@ def _reason(effect: str, ex: dict, z: float, frac: float, joints: list[int] | No
     motion = f"joints {moving} move at most {max(ex['peak_speed_rad_s']):.2g} rad/s"
     held = max(ex["held_out_peak_current_ma"][j] for j in (joints or range(3)))
     where = "those joints" if joints else "any joint"
-    limit = float(SMALLEST["flow_saturation"].split("=")[-1])
+    limit = float(smallest()["flow_saturation"].split("=")[-1])
     what = {
         "flow_saturation": f"|i| never above {held:.2f} mA on the held-out data of {where} (peaks {peak} mA over whole runs)"
         if held < limit
@@ -124,7 +124,7 @@ def _reason(effect: str, ex: dict, z: float, frac: float, joints: list[int] | No
     else:
         need = 100 * MIN_NOISE_FRACTION
         size = f"would reach z = {z:.1f} but remove {100 * frac:.2g} % of the noise power (the test needs {need:g} %)"
-    return f"{what}; its smallest plausible size ({SMALLEST[effect]}) {size}"
+    return f"{what}; its smallest plausible size ({smallest()[effect]}) {size}"
 
 
 def coverage(bundle: Bundle, skip: set[str]) -> tuple[list[dict], list[dict], dict]:
@@ -132,7 +132,7 @@ def coverage(bundle: Bundle, skip: set[str]) -> tuple[list[dict], list[dict], di
     bundle's base model; effects in ``skip`` (known or chosen) are not examined."""
     ex = exercise(bundle)
     table, missing = [], []
-    for effect, spec in SMALLEST.items():
+    for effect, spec in smallest().items():
         if effect in skip:
             continue
         term = known_terms([spec], bundle.params)[0]

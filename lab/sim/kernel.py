@@ -8,7 +8,7 @@ Everything here runs on flat float arrays (``lab.jit.kernel``: numba, no GIL, ca
 - the effects as a table: kind, state offset and parameter offset per effect (``EK``,
   ``EO``, ``EPO``) and their parameters ``EP`` (each effect's ``pack``), in hook order;
 - ``S``: the signals of one evaluation (:data:`S_SIZE` floats; the layout of
-  :class:`lab.sim.effects.base.Signals`).
+  :mod:`lab.sim.signals`, which the effects' compiled hooks read too).
 
 The derivative runs in stages (begin, supply hooks, driver limit, current hooks, valve flows,
 flow hooks, pressure rates, torques, torque hooks, motion). :func:`derivative` chains them with
@@ -24,18 +24,34 @@ import numpy as np
 
 from lab.jit import kernel
 from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients
-from lab.model.chamber import C_A, C_BORE, C_QA, C_QB, C_R, volumes
-from lab.model.friction import stribeck_friction
-from lab.model.leakage import leak_flow
+from lab.model.chamber import C_A, C_QA, C_QB, C_R, volumes
 from lab.model.rigid_body import bodies, body_arrays, dynamics_of_bodies, solve_free, tip_kinematics, tip_of_bodies
 from lab.model.valve import PLANT_EXTENSION, V_SIZE, flows_w
+from lab.sim.effects import delay, flow_saturation, friction, heat_transfer, leakage, supply_pressure_drop, valve_dynamics
+from lab.sim.signals import (  # noqa: F401  (the layout, for the core's users)
+    CURRENT,
+    FLOWS,
+    HOOK_NAMES,
+    S_ICMD,
+    S_IV,
+    S_PA,
+    S_PB,
+    S_PS,
+    S_Q,
+    S_QD,
+    S_SIZE,
+    S_T,
+    S_TAIR,
+    S_TEXT,
+    S_UA,
+    S_UB,
+    S_VA,
+    S_VB,
+    SUPPLY,
+    TORQUES,
+)  # fmt: skip
 
 N = 3
-# --- the signals S --------------------------------------------------------------------------
-S_T, S_PS, S_Q, S_QD, S_PA, S_PB, S_ICMD, S_IV, S_VA, S_VB, S_UA, S_UB, S_TAIR, S_TEXT = (
-    0, 1, 2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 32, 35,
-)  # fmt: skip
-S_SIZE = 38
 # --- the plant coefficients P -------------------------------------------------------------
 G0 = N * JOINT  #: per joint first: the cylinder's and the valve's arrays (lab.model.actuator)
 K, P_ATM, CP, T_S, R_GAS, PS, LO, HI, I_LIM, STOP_K, STOP_C, FREE = (G0 + i for i in range(12))
@@ -43,10 +59,8 @@ N_FREE, TABLE, T_Z, T_K, T_C, T_MU, T_SLIP = (FREE + 3 + i for i in range(7))
 Q_LO = T_SLIP + 1  #: joint angles at which a chamber's volume reaches zero (3, then 3)
 Q_HI = Q_LO + 3
 P_SIZE = Q_HI + 3
-# --- effect kinds and hooks -----------------------------------------------------------------
-PYTHON, VALVE_DYNAMICS, FLOW_SATURATION, FRICTION, LEAKAGE, HEAT_TRANSFER, SUPPLY_DROP = range(-1, 6)
-SUPPLY, CURRENT, FLOWS, TORQUES = range(4)
-HOOK_NAMES = ("supply", "current", "flows", "torques")
+# --- effect kinds: the compiled hooks of lab/sim/effects/ the core lists ---------------------
+PYTHON, DELAY, VALVE_DYNAMICS, FLOW_SATURATION, FRICTION, LEAKAGE, HEAT_TRANSFER, SUPPLY_DROP = range(-1, 7)
 
 
 @kernel
@@ -183,74 +197,44 @@ def motion(P, RB, S, dx):
 # --- the effects ----------------------------------------------------------------------------
 
 
+#: the listed hooks in the order of their kinds (DELAY first)
+LISTED = (
+    delay.delay_hook, valve_dynamics.spool_hook, flow_saturation.saturation_hook, friction.friction_hook,
+    leakage.leak_hook, heat_transfer.heat_hook, supply_pressure_drop.supply_hook,
+)  # fmt: skip
+
+
+def kind_of(effect) -> int:
+    """The kind of an effect whose compiled hook :func:`effect_hook` lists, else :data:`PYTHON`
+    (the plant then runs its hooks between the compiled stages, from Python)."""
+    hook = getattr(type(effect), "compiled_hook", None)
+    return next((k for k, f in enumerate(LISTED) if f is hook), PYTHON)
+
+
 @kernel
 def effect_hook(hook, kind, x, off, EP, po, P, S, dx):
     """One effect's ``hook``: its states are ``x[off:]``, rates ``dx[off:]``, parameters ``EP[po:]``.
 
-    Parameter layouts are those of each effect's ``pack`` (lab/sim/effects/).
+    Each effect's file (lab/sim/effects/) holds its compiled hook and the layout of its
+    parameters (``pack``); this listing dispatches to them by kind. numba compiles the calls
+    in, so a listed effect runs at the core's speed; an unlisted one still runs (see
+    :func:`kind_of`). A new compiled effect joins the listing with one line here and in
+    :data:`LISTED`.
     """
-    if kind == VALVE_DYNAMICS and hook == CURRENT:  # w^2, 2 zeta w, i_max, joints(3)
-        w2, two_zw, top = EP[po], EP[po + 1], EP[po + 2]
-        for j in range(N):
-            if EP[po + 3 + j]:
-                iv = x[off + 2 * j]
-                div = x[off + 2 * j + 1]
-                dx[off + 2 * j] = div
-                dx[off + 2 * j + 1] = w2 * (S[S_ICMD + j] - iv) - two_zw * div
-                S[S_IV + j] = top if iv > top else (-top if iv < -top else iv)
-    elif kind == FLOW_SATURATION and hook == CURRENT:  # joints(3), i_sat(3)
-        for j in range(N):
-            if EP[po + j]:
-                top, iv = EP[po + 3 + j], S[S_IV + j]
-                S[S_IV + j] = top if iv > top else (-top if iv < -top else iv)
-    elif kind == FRICTION and hook == TORQUES:  # joints, coulomb, static, stribeck, viscous (3 each), smoothing, load(3)
-        for j in range(N):
-            if EP[po + j]:
-                S[S_TEXT + j] -= stribeck_friction(
-                    S[S_QD + j], EP[po + 3 + j], EP[po + 6 + j], EP[po + 9 + j], EP[po + 12 + j], EP[po + 15],
-                    EP[po + 16 + j], S[S_TAIR + j],
-                )  # fmt: skip
-    elif kind == LEAKAGE and hook == FLOWS:  # joints(3), cross(3), atm(3), law
-        cpt = P[CP] * P[T_S]
-        law = int(EP[po + 9])
-        for j in range(N):
-            if EP[po + j]:
-                pa, pb = S[S_PA + j], S[S_PB + j]
-                cross = leak_flow(law, EP[po + 3 + j], pa, pb, P[T_S], P[K], P[R_GAS])
-                S[S_UA + j] -= cpt * cross
-                S[S_UB + j] += cpt * cross
-                c_atm = EP[po + 6 + j]
-                if c_atm != 0.0:
-                    S[S_UA + j] -= cpt * leak_flow(law, c_atm, pa, P[P_ATM], P[T_S], P[K], P[R_GAS])
-                    S[S_UB + j] -= cpt * leak_flow(law, c_atm, pb, P[P_ATM], P[T_S], P[K], P[R_GAS])
-    elif kind == HEAT_TRANSFER and hook == FLOWS:  # joints(3), film(3), T_wall; states (m_a, m_b) per joint
-        cpt = P[CP] * P[T_S]
-        tw = EP[po + 6]
-        for j in range(N):
-            b = j * JOINT
-            for c in range(2):
-                su, sp, sv = (S_UA, S_PA, S_VA) if c == 0 else (S_UB, S_PB, S_VB)
-                u = S[su + j]
-                dx[off + 2 * j + c] = u / cpt  # the valve law's u is cp T_s mdot
-                if EP[po + j]:
-                    v = S[sv + j]
-                    temp = S[sp + j] * v / (x[off + 2 * j + c] * P[R_GAS])
-                    wetted = 2.0 * P[b + C_A] + math.pi * P[b + C_BORE] * v / P[b + C_A]
-                    scale = temp / P[T_S] if u < 0.0 else 1.0
-                    S[su + j] = u * scale + EP[po + 3 + j] * wetted * (tw - temp)
-    elif kind == SUPPLY_DROP:  # volume, conductance, max flow, p_set; state P_s
-        if hook == SUPPLY:
-            S[S_PS] = x[off]
-        elif hook == FLOWS:
-            cpt = P[CP] * P[T_S]
-            drawn = 0.0
-            for j in range(N):
-                if S[S_IV + j] > 0.0 and S[S_UA + j] > 0.0:
-                    drawn += S[S_UA + j]
-                elif S[S_IV + j] < 0.0 and S[S_UB + j] > 0.0:
-                    drawn += S[S_UB + j]
-            reg = min(max(EP[po + 1] * (EP[po + 3] - x[off]), 0.0), EP[po + 2])
-            dx[off] = P[R_GAS] * P[T_S] / EP[po] * (reg - drawn / cpt)
+    if kind == DELAY:
+        delay.delay_hook(hook, x, off, EP, po, P, S, dx)
+    elif kind == VALVE_DYNAMICS:
+        valve_dynamics.spool_hook(hook, x, off, EP, po, P, S, dx)
+    elif kind == FLOW_SATURATION:
+        flow_saturation.saturation_hook(hook, x, off, EP, po, P, S, dx)
+    elif kind == FRICTION:
+        friction.friction_hook(hook, x, off, EP, po, P, S, dx)
+    elif kind == LEAKAGE:
+        leakage.leak_hook(hook, x, off, EP, po, P, S, dx)
+    elif kind == HEAT_TRANSFER:
+        heat_transfer.heat_hook(hook, x, off, EP, po, P, S, dx)
+    elif kind == SUPPLY_DROP:
+        supply_pressure_drop.supply_hook(hook, x, off, EP, po, P, S, dx)
 
 
 @kernel

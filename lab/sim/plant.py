@@ -94,12 +94,14 @@ class Plant:
         )
         self.rigid_body = self.arm.coefficients
         packs = [e.pack() if isinstance(e, CompiledEffect) else np.zeros(0) for e in self.effects]
-        self.effect_kinds = np.array([e.kind if isinstance(e, CompiledEffect) else kernel.PYTHON for e in self.effects], np.int64)
+        self.effect_kinds = np.array([kernel.kind_of(e) for e in self.effects], np.int64)
         self.effect_offsets = np.array([a for a, _ in self.offsets], np.int64)
         self.effect_params_at = np.cumsum([0] + [len(q) for q in packs])[:-1].astype(np.int64)
         self.effect_params = np.concatenate(packs) if packs else np.zeros(0)
-        #: every effect compiled: the whole derivative and RK4 run in the core; else the stages from Python
-        self.compiled = all(isinstance(e, CompiledEffect) for e in self.effects)
+        #: every effect with hooks listed in the core: the whole derivative and RK4 run there; else the stages from Python
+        self.compiled = all(
+            k != kernel.PYTHON or not any(overrides(e, h) for h in HOOKS) for k, e in zip(self.effect_kinds, self.effects)
+        )
         self._S = np.zeros(kernel.S_SIZE)
         self._sig = Signals()
         self._band = plant_band_pa(self.params.air, self.p_supply_pa)
@@ -204,8 +206,8 @@ class Plant:
             if not overrides(e, name):
                 continue
             a, b = self.offsets[n]
-            if isinstance(e, CompiledEffect):
-                kernel.effect_hook(hook, e.kind, x, a, self.effect_params, self.effect_params_at[n], self.coefficients, S, dx)
+            if isinstance(e, CompiledEffect):  # its own compiled hook, listed in the core or not
+                type(e).compiled_hook(hook, x, a, self.effect_params, self.effect_params_at[n], self.coefficients, S, dx)
                 continue
             sig.load(S)
             de = [0.0] * (b - a)

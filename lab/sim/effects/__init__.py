@@ -1,8 +1,9 @@
 """Unmodelled effects plugged into the plant through one small interface (see ``base``).
 
-Every effect name of DIAGNOSIS.md is here, with physical parameters, per joint, composable:
-``make_effect(name, params, **fields)`` builds one, ``parse_effect("friction:joints=2,coulomb_nm=1.5")``
-reads the command line's form (lists as ``1+3``).
+Every effect name of DIAGNOSIS.md is here, one file each, with physical parameters, per joint,
+composable; each registers itself in :data:`EFFECTS` (imported below in the registry's order,
+which is the mystery plant's). ``make_effect(name, params, **fields)`` builds one,
+``parse_effect("friction:joints=2,coulomb_nm=1.5")`` reads the command line's form (lists as ``1+3``).
 """
 
 from __future__ import annotations
@@ -11,25 +12,20 @@ import math
 from dataclasses import fields
 
 from lab.params import RobotParams
-from lab.sim.effects.base import Effect, Signals, check_joints, overrides, per_joint
-from lab.sim.effects.friction import Friction, stribeck_friction
-from lab.sim.effects.leakage import LEAK_LAWS, Leakage, leak_mass_flow_kg_s
-from lab.sim.effects.payload import Payload
-from lab.sim.effects.supply import SupplyPressureDrop
-from lab.sim.effects.thermal import HeatTransfer
-from lab.sim.effects.valve import Delay, FlowSaturation, ValveDynamics
 
-#: DIAGNOSIS.md's effect names -> the classes that model them.
-EFFECTS: dict[str, type] = {
-    "friction": Friction,
-    "valve_dynamics": ValveDynamics,
-    "flow_saturation": FlowSaturation,
-    "supply_pressure_drop": SupplyPressureDrop,
-    "heat_transfer": HeatTransfer,
-    "leakage": Leakage,
-    "delay": Delay,
-    "payload": Payload,
-}
+# the registry's order (the mystery plant draws in it): keep these imports in this order
+# isort: off
+from lab.sim.effects.base import EFFECTS, CompiledEffect, Diagnosis, Effect, Signals, check_joints, overrides, per_joint, register
+from lab.sim.effects.friction import Friction, stribeck_friction
+from lab.sim.effects.valve_dynamics import ValveDynamics
+from lab.sim.effects.flow_saturation import FlowSaturation
+from lab.sim.effects.supply_pressure_drop import SupplyPressureDrop
+from lab.sim.effects.heat_transfer import HeatTransfer
+from lab.sim.effects.leakage import LEAK_LAWS, Leakage, leak_mass_flow_kg_s
+from lab.sim.effects.delay import Delay
+from lab.sim.effects.payload import Payload
+
+# isort: on
 
 
 def effect_fields(name: str) -> list[str]:
@@ -86,6 +82,9 @@ def parse_effect(spec: str, params: RobotParams) -> Effect:
 
 __all__ = [
     "Effect",
+    "CompiledEffect",
+    "Diagnosis",
+    "register",
     "Signals",
     "overrides",
     "per_joint",

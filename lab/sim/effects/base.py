@@ -14,22 +14,26 @@ Each hook gets the shared :class:`Signals` of this evaluation, the effect's own 
 and the list ``de`` to write their time derivatives into. Adding an effect never means
 editing the integrator: the plant stacks the states and calls the hooks.
 
-The lab's own effects are :class:`CompiledEffect`: their hooks are written once, in the
-compiled core (``lab.sim.kernel.effect_hook``), and each effect only packs its parameters
-(``pack``). Their Python hook methods call that same compiled code. An effect written in
-Python (a test's variant law, a user's experiment) still plugs in: the plant then chains the
-compiled stages from Python with its hooks in between, slowly.
+An effect is one file of this package (see the README's "Adding an effect"): the
+:func:`register` ed class holds its plant behaviour (its hooks; for a :class:`CompiledEffect`
+one compiled function ``compiled_hook`` and the parameters it reads, ``pack``), its
+mystery-plant draw and smallest plausible size, its description, and its diagnosis
+candidate (:class:`Diagnosis`). The compiled core lists the lab's compiled hooks
+(``lab.sim.kernel.effect_hook``); a compiled effect it does not list yet, or an effect
+written in Python (a test's variant law, a user's experiment), still plugs in: the plant
+then chains the compiled stages from Python with its hooks in between, slowly.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from lab.params import N_JOINTS, RobotParams
-
-_ARRAYS = ("q", "qd", "pa", "pb", "i_cmd", "i_valve", "va", "vb", "u_a", "u_b", "tau_air", "tau_ext")
+from lab.sim.signals import HOOK_NAMES, S_SIZE, SIGNAL_ARRAYS
 
 
 class Signals:
@@ -51,16 +55,16 @@ class Signals:
 
     def to_array(self) -> np.ndarray:
         """The compiled core's signal array (``lab.sim.kernel`` S layout)."""
-        out = np.empty(2 + 3 * len(_ARRAYS))
+        out = np.empty(S_SIZE)
         out[0], out[1] = self.t, self.ps
-        for n, name in enumerate(_ARRAYS):
+        for n, name in enumerate(SIGNAL_ARRAYS):
             out[2 + 3 * n : 5 + 3 * n] = getattr(self, name)
         return out
 
     def load(self, s: np.ndarray) -> None:
         """Take the values of a signal array (as lists: Python hooks index and assign them)."""
         self.t, self.ps = float(s[0]), float(s[1])
-        for n, name in enumerate(_ARRAYS):
+        for n, name in enumerate(SIGNAL_ARRAYS):
             setattr(self, name, s[2 + 3 * n : 5 + 3 * n].tolist())
 
 
@@ -77,6 +81,19 @@ class Effect:
     n_states = 0
     order = 50
     tip_mass_kg = 0.0
+    #: what the effect is, in DIAGNOSIS.md's words (the command line's and the report's)
+    description = ""
+    #: the ``--effect`` text of the smallest plausible size (the diagnosis's coverage asks
+    #: whether the runs could have shown it); None: not examined
+    smallest: str | None = None
+    #: how the diagnosis fits and applies the effect; None: not a diagnosis candidate
+    diagnosis: Diagnosis | None = None
+
+    @staticmethod
+    def draw(rng, joint: int) -> str | None:
+        """A mystery plant's ``--effect`` text on ``joint`` within MODEL.md §7's magnitudes,
+        from ``rng`` (a random.Random); None: never drawn."""
+        return None
 
     def initial_states(self, params: RobotParams, x_base: list[float]) -> list[float]:
         """The effect's states at the start, given the plant's 12 base states ``x_base``."""
@@ -100,29 +117,40 @@ class Effect:
 
 
 class CompiledEffect(Effect):
-    """An effect whose hooks live in the compiled core: ``kind`` selects them in
-    ``lab.sim.kernel.effect_hook``, ``hooks`` names those it implements and :meth:`pack` gives its
-    parameters in the layout that function reads. The hook methods run the compiled code."""
+    """An effect whose hooks are one compiled function, ``compiled_hook(hook, x, off, EP, po,
+    P, S, dx)`` (``lab.jit.kernel``): ``hook`` one of lab.sim.signals' SUPPLY..TORQUES, the
+    effect's states ``x[off:]`` and their rates ``dx[off:]``, its parameters ``EP[po:]`` as
+    :meth:`pack` lays them out (memory it may write to, such as a delay's history), the plant's
+    coefficients ``P`` and the signals ``S``. ``hooks`` names the hooks it implements. The
+    hook methods run that compiled function."""
 
-    kind = -1
     hooks: tuple[str, ...] = ()
+    compiled_hook: Callable | None = None
 
     def pack(self) -> np.ndarray:
-        """The effect's parameters as the compiled hooks read them."""
+        """The effect's parameters as the compiled hook reads them."""
         raise NotImplementedError
 
-    def _run(self, hook: str, sig: Signals, e: list[float], de: list[float]) -> None:
+    @property
+    def kind(self) -> int:
+        """The effect's number in the compiled core's listing (``lab.sim.kernel.PYTHON`` if unlisted)."""
         from lab.sim import kernel
 
+        return kernel.kind_of(self)
+
+    def _run(self, hook: str, sig: Signals, e: list[float], de: list[float]) -> None:
         if hook not in self.hooks:
             return
+        if getattr(self, "_coefficients", None) is None:
+            from lab.params import load_params
+
+            self.bind(load_params())
+        if getattr(self, "_packed", None) is None:  # packed once: the hook's memory lives there
+            object.__setattr__(self, "_packed", self.pack())
         s = sig.to_array()
         x = np.array(e, dtype=float)
         dx = np.zeros(len(e))
-        coefficients = getattr(self, "_coefficients", None)
-        if coefficients is None:
-            coefficients = kernel.base_coefficients(getattr(self, "_params", None))
-        kernel.effect_hook(kernel.HOOK_NAMES.index(hook), self.kind, x, 0, self.pack(), 0, coefficients, s, dx)
+        type(self).compiled_hook(HOOK_NAMES.index(hook), x, 0, self._packed, 0, self._coefficients, s, dx)
         sig.load(s)
         de[:] = dx.tolist()
 
@@ -144,6 +172,55 @@ class CompiledEffect(Effect):
 
     def torques(self, sig: Signals, e: list[float], de: list[float]) -> None:
         self._run("torques", sig, e, de)
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """How the diagnosis (:mod:`lab.diagnosis`) fits and applies an effect. The callables get
+    the diagnosis's own objects as arguments (``tools`` is :mod:`lab.diagnosis.candidates`),
+    so an effect's file imports nothing of the diagnosis.
+
+    - ``level``: "chamber" (the pressures' H-step simulation) or "rigid" (the inverse dynamics);
+    - ``stage``: what it changes there: "current" (the current the valve acts on), "flows"
+      (extra enthalpy flows into the chambers), "supply" (the supply pressure) or "torques";
+    - ``fit(tools, bundle)``: the fitted candidate (``tools.Candidate``) on top of the bundle's
+      base model, with its parameters' search grid or least squares;
+    - ``apply``: by stage, ``current(i, params, context) -> i`` with ``params`` {key: (3,)
+      per joint, nan where the effect is absent}, ``flows(bundle, n, params) -> (n, 6) W``,
+      ``supply(bundle, n, params) -> (n,) Pa`` with the whole-arm parameters, or
+      ``torques(g, params) -> (n, 3) N m`` with {joint index: params};
+    - ``combine``: per parameter, how two terms of the effect compose ("add", "min"; others:
+      the later replaces);
+    - ``known(effect, spec) -> {joint index or -1: params}``: a plant effect's exact parameters
+      as a baseline term (raise ValueError for one it cannot take);
+    - ``unseen(exercise, joints) -> str``: why the runs could not show it, in numbers;
+    - ``regressor(chamber_level, columns)``: the quantity its signature is plotted against, with
+      ``regressor_label``.
+    """
+
+    level: str
+    stage: str
+    fit: Callable
+    apply: Callable
+    known: Callable
+    unseen: Callable
+    combine: dict[str, str] = field(default_factory=dict)
+    per_joint: bool = True
+    regressor: Callable | None = None
+    regressor_label: str = ""
+
+
+#: DIAGNOSIS.md's effect names -> the registered classes that model them, in registration order
+EFFECTS: dict[str, type[Effect]] = {}
+
+
+def register(cls: type[Effect]) -> type[Effect]:
+    """Class decorator: the effect joins :data:`EFFECTS` under its ``name`` (the command line's
+    ``--effect``, the mystery plant, the diagnosis's candidates and coverage read that registry)."""
+    if cls.name in EFFECTS and EFFECTS[cls.name] is not cls:
+        raise ValueError(f"effect {cls.name!r} is registered twice ({EFFECTS[cls.name].__module__}, {cls.__module__})")
+    EFFECTS[cls.name] = cls
+    return cls
 
 
 def overrides(effect: Effect, hook: str) -> bool:

@@ -6,14 +6,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.jit import kernel
 from lab.model.friction import stribeck_friction
 from lab.params import RobotParams
-from lab.sim import kernel
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint
+from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint, register
+from lab.sim.signals import S_QD, S_TAIR, S_TEXT, TORQUES
 
 __all__ = ["Friction", "stribeck_friction"]
 
 
+@kernel
+def friction_hook(hook, x, off, EP, po, P, S, dx):
+    """Parameters: joints, coulomb, static, stribeck, viscous (3 each), smoothing, load(3)."""
+    if hook != TORQUES:
+        return
+    for j in range(3):
+        if EP[po + j]:
+            S[S_TEXT + j] -= stribeck_friction(
+                S[S_QD + j], EP[po + 3 + j], EP[po + 6 + j], EP[po + 9 + j], EP[po + 12 + j], EP[po + 15],
+                EP[po + 16 + j], S[S_TAIR + j],
+            )  # fmt: skip
+
+
+def _draw_coulomb(coulomb_nm: float, joint: int) -> str:
+    """Seal friction with MODEL.md §7.1's breakaway about 1.7 x Coulomb."""
+    return f"friction:joints={joint},coulomb_nm={coulomb_nm:.3f},static_nm={1.7 * coulomb_nm:.3f}"
+
+
+@register
 @dataclass(frozen=True)
 class Friction(CompiledEffect):
     """Stribeck + Coulomb + viscous joint friction, MODEL.md §7.1, written at the joint:
@@ -33,8 +53,14 @@ class Friction(CompiledEffect):
     load_coeff: float | tuple[float, ...] = 0.0  #: mu_L of the load-dependent part, on |r A (P_a - P_b)|
 
     name = "friction"
-    kind = kernel.FRICTION
+    description = "Coulomb / viscous / Stribeck friction of piston seals, cables and joints"
+    smallest = "friction:coulomb_nm=1.3+1.3+0.6,static_nm=1.3+1.3+0.6,viscous_nm_s=0"
     hooks = ("torques",)
+    compiled_hook = staticmethod(friction_hook)
+
+    @staticmethod
+    def draw(rng, joint: int) -> str:
+        return _draw_coulomb(rng.uniform(1.3, 1.9) if joint < 3 else rng.uniform(0.6, 0.85), joint)
 
     def __post_init__(self) -> None:
         for f in ("coulomb_nm", "static_nm", "stribeck_rad_s", "viscous_nm_s", "load_coeff"):

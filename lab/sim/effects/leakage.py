@@ -9,10 +9,30 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.jit import kernel
 from lab.model.leakage import LEAK_LAWS, leak_flow
 from lab.params import AirParams
-from lab.sim import kernel
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint
+from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint, register
+from lab.sim.signals import FLOWS, S_PA, S_PB, S_UA, S_UB
+
+
+@kernel
+def leak_hook(hook, x, off, EP, po, P, S, dx):
+    """Parameters: joints(3), cross(3), atm(3), law, then cp T_s, T_s, k, R, P_atm."""
+    if hook != FLOWS:
+        return
+    law = int(EP[po + 9])
+    cpt, ts, k, r_gas, p_atm = EP[po + 10], EP[po + 11], EP[po + 12], EP[po + 13], EP[po + 14]
+    for j in range(3):
+        if EP[po + j]:
+            pa, pb = S[S_PA + j], S[S_PB + j]
+            cross = leak_flow(law, EP[po + 3 + j], pa, pb, ts, k, r_gas)
+            S[S_UA + j] -= cpt * cross
+            S[S_UB + j] += cpt * cross
+            c_atm = EP[po + 6 + j]
+            if c_atm != 0.0:
+                S[S_UA + j] -= cpt * leak_flow(law, c_atm, pa, p_atm, ts, k, r_gas)
+                S[S_UB + j] -= cpt * leak_flow(law, c_atm, pb, p_atm, ts, k, r_gas)
 
 
 def leak_mass_flow_kg_s(law: str, coeff: float, p_from_pa, p_to_pa, air: AirParams):
@@ -28,6 +48,7 @@ def leak_mass_flow_kg_s(law: str, coeff: float, p_from_pa, p_to_pa, air: AirPara
     return np.array(flat).reshape(a.shape)
 
 
+@register
 @dataclass(frozen=True)
 class Leakage(CompiledEffect):
     joints: tuple[int, ...] = (1, 2, 3)
@@ -36,9 +57,15 @@ class Leakage(CompiledEffect):
     law: str = "linear"
 
     name = "leakage"
+    description = "air leaks across a piston seal or through the valve at null current"
+    smallest = "leakage:cross_coeff=2e-12"
     order = 60
-    kind = kernel.LEAKAGE
     hooks = ("flows",)
+    compiled_hook = staticmethod(leak_hook)
+
+    @staticmethod
+    def draw(rng, joint: int) -> str:
+        return f"leakage:joints={joint},cross_coeff={rng.uniform(2e-12, 1e-11):.2e}"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", check_joints(self.joints, "leakage"))
@@ -48,4 +75,8 @@ class Leakage(CompiledEffect):
             raise ValueError(f"leakage: law must be one of {', '.join(LEAK_LAWS)}, got {self.law!r}")
 
     def pack(self) -> np.ndarray:
-        return np.array([*joint_mask(self.joints), *self.cross_coeff, *self.atm_coeff, LEAK_LAWS.index(self.law)])  # type: ignore[misc]
+        air = self._params.air
+        return np.array(
+            [*joint_mask(self.joints), *self.cross_coeff, *self.atm_coeff, LEAK_LAWS.index(self.law)]  # type: ignore[misc]
+            + [air.cp_j_per_kg_k * air.t_supply_k, air.t_supply_k, air.k, air.r_gas_j_per_kg_k, air.p_atm_pa]
+        )

@@ -6,14 +6,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from lab.sim.effects.base import Effect
+from lab.sim.effects.base import Effect, register
 
 
+@register
 @dataclass(frozen=True)
 class Payload(Effect):
     mass_kg: float = 1.0
 
     name = "payload"
+    description = "an unknown mass carried at the tip"
+    smallest = "payload:mass_kg=0.5"
+
+    @staticmethod
+    def draw(rng, joint: int) -> str:
+        return f"payload:mass_kg={rng.uniform(0.5, 3.0):.2f}"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mass_kg) and 0.0 <= self.mass_kg <= 20.0):

@@ -9,15 +9,40 @@ States per joint: (m_a, m_b) [kg].
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from lab.jit import kernel
+from lab.model.actuator import JOINT
+from lab.model.chamber import C_A, C_BORE
 from lab.params import N_JOINTS, RobotParams
-from lab.sim import kernel
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint
+from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint, register
+from lab.sim.signals import FLOWS, S_PA, S_PB, S_UA, S_UB, S_VA, S_VB
 
 
+@kernel
+def heat_hook(hook, x, off, EP, po, P, S, dx):
+    """Parameters: joints(3), film(3), T_wall, cp T_s, T_s, R; states (m_a, m_b) per joint."""
+    if hook != FLOWS:
+        return
+    tw, cpt, ts, r_gas = EP[po + 6], EP[po + 7], EP[po + 8], EP[po + 9]
+    for j in range(3):
+        b = j * JOINT
+        for c in range(2):
+            su, sp, sv = (S_UA, S_PA, S_VA) if c == 0 else (S_UB, S_PB, S_VB)
+            u = S[su + j]
+            dx[off + 2 * j + c] = u / cpt  # the valve law's u is cp T_s mdot
+            if EP[po + j]:
+                v = S[sv + j]
+                temp = S[sp + j] * v / (x[off + 2 * j + c] * r_gas)
+                wetted = 2.0 * P[b + C_A] + math.pi * P[b + C_BORE] * v / P[b + C_A]
+                scale = temp / ts if u < 0.0 else 1.0
+                S[su + j] = u * scale + EP[po + 3 + j] * wetted * (tw - temp)
+
+
+@register
 @dataclass(frozen=True)
 class HeatTransfer(CompiledEffect):
     joints: tuple[int, ...] = (1, 2, 3)
@@ -25,10 +50,16 @@ class HeatTransfer(CompiledEffect):
     wall_temperature_k: float | None = None  #: T_w; None: the supply temperature
 
     name = "heat_transfer"
+    description = "chambers exchange heat with the walls, so the process is not adiabatic"
+    smallest = "heat_transfer:film_w_m2_k=10"
     n_states = 2 * N_JOINTS
     order = 90  # last among the flows: it turns the total flow into mass flows
-    kind = kernel.HEAT_TRANSFER
     hooks = ("flows",)
+    compiled_hook = staticmethod(heat_hook)
+
+    @staticmethod
+    def draw(rng, joint: int) -> str:
+        return f"heat_transfer:joints={joint},film_w_m2_k={rng.uniform(10.0, 50.0):.1f}"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joints", check_joints(self.joints, "heat_transfer"))
@@ -49,4 +80,9 @@ class HeatTransfer(CompiledEffect):
         return p_pa * v_m3 / (m_kg * self._params.air.r_gas_j_per_kg_k)
 
     def pack(self) -> np.ndarray:
-        return np.array([*joint_mask(self.joints), *self.film_w_m2_k, self.wall_temperature_k or self._params.air.t_supply_k])  # type: ignore[misc]
+        air = self._params.air
+        tw = self.wall_temperature_k or air.t_supply_k
+        return np.array(
+            [*joint_mask(self.joints), *self.film_w_m2_k, tw]  # type: ignore[misc]
+            + [air.cp_j_per_kg_k * air.t_supply_k, air.t_supply_k, air.r_gas_j_per_kg_k]
+        )

@@ -10,11 +10,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.jit import kernel
 from lab.params import RobotParams
-from lab.sim import kernel
-from lab.sim.effects.base import CompiledEffect
+from lab.sim.effects.base import CompiledEffect, register
+from lab.sim.signals import FLOWS, S_IV, S_PS, S_UA, S_UB, SUPPLY
 
 
+@kernel
+def supply_hook(hook, x, off, EP, po, P, S, dx):
+    """Parameters: volume, conductance, max flow, p_set, cp T_s, R T_s; state P_s."""
+    if hook == SUPPLY:
+        S[S_PS] = x[off]
+    elif hook == FLOWS:
+        drawn = 0.0
+        for j in range(3):
+            if S[S_IV + j] > 0.0 and S[S_UA + j] > 0.0:
+                drawn += S[S_UA + j]
+            elif S[S_IV + j] < 0.0 and S[S_UB + j] > 0.0:
+                drawn += S[S_UB + j]
+        reg = min(max(EP[po + 1] * (EP[po + 3] - x[off]), 0.0), EP[po + 2])
+        dx[off] = EP[po + 5] / EP[po] * (reg - drawn / EP[po + 4])
+
+
+@register
 @dataclass(frozen=True)
 class SupplyPressureDrop(CompiledEffect):
     volume_m3: float = 1.0e-3  #: supply volume between regulator and valves V_s
@@ -23,10 +41,16 @@ class SupplyPressureDrop(CompiledEffect):
     p_set_pa: float | None = None  #: regulator setting; None: the plant's supply
 
     name = "supply_pressure_drop"
+    description = "the supply pressure sags below the regulator setting while the valves draw high flow"
+    smallest = "supply_pressure_drop:volume_m3=1.5e-3"
     n_states = 1
     order = 0
-    kind = kernel.SUPPLY_DROP
     hooks = ("supply", "flows")
+    compiled_hook = staticmethod(supply_hook)
+
+    @staticmethod
+    def draw(rng, joint: int) -> str:
+        return f"supply_pressure_drop:volume_m3={rng.uniform(0.5e-3, 1.5e-3):.2e}"
 
     def __post_init__(self) -> None:
         if not (self.volume_m3 > 0 and self.conductance_kg_s_pa > 0 and self.max_flow_kg_s > 0):
@@ -40,5 +64,7 @@ class SupplyPressureDrop(CompiledEffect):
         return air.r_gas_j_per_kg_k * air.t_supply_k / self.volume_m3 * self.conductance_kg_s_pa
 
     def pack(self) -> np.ndarray:
-        p_set = self.p_set_pa or self._params.air.p_supply_pa
-        return np.array([self.volume_m3, self.conductance_kg_s_pa, self.max_flow_kg_s, p_set])
+        air = self._params.air
+        p_set = self.p_set_pa or air.p_supply_pa
+        cpt, rt = air.cp_j_per_kg_k * air.t_supply_k, air.r_gas_j_per_kg_k * air.t_supply_k
+        return np.array([self.volume_m3, self.conductance_kg_s_pa, self.max_flow_kg_s, p_set, cpt, rt])
