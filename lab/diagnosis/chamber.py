@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lab import jit
 from lab.diagnosis.data import RunData, noise_std, savgol
 from lab.diagnosis.flows import ValveSet, plant_band
 from lab.params import RobotParams
@@ -254,6 +255,28 @@ class ChamberLevel:
         return out
 
 
+@jit.kernel
+def _midpoint_windows(k0, k1, k2, lo, hi, g1, g2, w1, w2, p, stride, dt, out):
+    """The midpoint rule of :class:`ChamberBatch` over every window (rows w*stride .. + n_h):
+    ``out[w, c, m]`` chamber c's pressure after step m from ``p[w, c]`` (compiled; the six
+    chambers side by side in the inner loop, as independent chains)."""
+    half = 0.5 * dt
+    pw = np.empty(6)
+    for w in range(out.shape[0]):
+        for c in range(6):
+            pw[c] = p[w, c]
+        for m in range(out.shape[2]):
+            r = w * stride + m
+            for c in range(6):
+                a0, a1, a2, x = k0[r, c], k1[r, c], k2[r, c], pw[c]
+                pc = min(max(x, lo[r, c]), hi[r, c])
+                ph = x + half * (g1[r, c] * (a0 + (a1 + a2 * pc) * pc) + w1[r, c] * x)
+                pc = min(max(ph, lo[r, c]), hi[r, c])
+                x = x + dt * (g2[r, c] * (a0 + (a1 + a2 * pc) * pc) + w2[r, c] * ph)
+                pw[c] = x
+                out[w, c, m] = x
+
+
 class ChamberBatch:
     """The windows of several runs (one sample spacing, one stride) simulated together.
 
@@ -286,7 +309,9 @@ class ChamberBatch:
         self.total = total
         self.lengths = lengths
         self.starts = np.arange(0, total - self.n_h, self.stride)
-        self.select = [(off + lv.starts) // self.stride for off, lv in zip(self.offsets, levels)]
+        #: each run's windows: consecutive in the batch (offsets and starts are whole strides), so slices
+        self.select = [slice((off + lv.starts[0]) // self.stride, (off + lv.starts[-1]) // self.stride + 1) if len(lv.starts)
+                       else slice(0, 0) for off, lv in zip(self.offsets, levels)]  # fmt: skip
         km1, k = first.k - 1.0, first.k
         self.g1 = self._cat([km1 / lv.v for lv in levels])
         self.g2 = self._cat([km1 / lv.v_mid for lv in levels])
@@ -301,11 +326,6 @@ class ChamberBatch:
             pad = length - len(a)
             out.append(np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else a)
         return np.concatenate(out)
-
-    def _views(self, x: np.ndarray):
-        from numpy.lib.stride_tricks import sliding_window_view
-
-        return sliding_window_view(x, self.n_h, axis=0)[:: self.stride][: len(self.starts)]
 
     def coefficients(self, lv: ChamberLevel, i_v, ps, u_extra):
         """Per-row (K0 + u_extra, K1, K2, lo, hi) of one run (module docstring)."""
@@ -335,21 +355,12 @@ class ChamberBatch:
         ``i_v``, ``ps`` and ``u_extra`` (each None for the nominal)."""
         parts = [self.coefficients(lv, d.get("i_v"), d.get("ps"), d.get("u_extra")) for lv, d in zip(self.levels, inputs)]
         k0, k1, k2, lo, hi = (self._cat([p[m] for p in parts]) for m in range(5))
-        views = [self._views(x) for x in (k0, k1, k2, lo, hi, self.g1, self.g2, self.w1, self.w2)]
-        v_k0, v_k1, v_k2, v_lo, v_hi, v_g1, v_g2, v_w1, v_w2 = views
+        six = (self.total, 6)
+        rows = [np.broadcast_to(x, six) for x in (k0, k1, k2, lo, hi, self.g1, self.g2, self.w1, self.w2)]
         p = self.p_anchor[self.starts].copy()
         if p0 is not None:
             for sel, start in zip(self.select, p0):
                 p[sel] = start
         out = np.empty((len(self.starts), 6, self.n_h))
-        dt, half = self.dt, 0.5 * self.dt
-        for m in range(self.n_h):
-            a0, a1, a2 = v_k0[:, :, m], v_k1[:, :, m], v_k2[:, :, m]
-            lo_m, hi_m = v_lo[:, :, m], v_hi[:, :, m]
-            pc = np.minimum(np.maximum(p, lo_m), hi_m)
-            r1 = v_g1[:, :, m] * (a0 + (a1 + a2 * pc) * pc) + v_w1[:, :, m] * p
-            ph = p + half * r1
-            pc = np.minimum(np.maximum(ph, lo_m), hi_m)
-            p = p + dt * (v_g2[:, :, m] * (a0 + (a1 + a2 * pc) * pc) + v_w2[:, :, m] * ph)
-            out[:, :, m] = p
-        return [out[sel] for sel in self.select]
+        _midpoint_windows(*rows, p, self.stride, self.dt, out)
+        return [out[sel] for sel in self.select]  # views, not copies
