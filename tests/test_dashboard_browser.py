@@ -711,11 +711,6 @@ def test_a_fresh_tab_per_lesson_gives_the_same_results(browser, server, number):
         assert all(abs(x - y) <= 0.35 * max(abs(x), abs(y)) + 5.0 for x, y in zip(na, nb, strict=True)), (a, b)
 
 
-@pytest.mark.xfail(
-    reason="measured 2026-12-16 on the merged main: one of the mystery seeds is diagnosed 'leakage' (shrink 0.37) "
-    "against the bench baseline instead of its hidden effect; open in issue 14",
-    strict=False,
-)
 def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server, shots):
     from lab.sim.mystery import draw_mystery
 
