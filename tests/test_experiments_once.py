@@ -48,6 +48,35 @@ def test_trajectory_dashboard_equals_simulate(tmp_path):
     assert_same_samples(recorded(engine, "trajectory", tmp_path), result.columns)
 
 
+@pytest.mark.parametrize("mode", ["trajectory", "hold"])
+def test_tour_and_hold_dashboard_equal_simulate(tmp_path, mode):
+    """Computed torque on the dashboard's endless tour (or its hold) is simulate's trajectory with ``repeat`` (``hold``)."""
+    engine = Engine(Settings(mode=mode, outer="computed_torque", omega_rad_s=12.0, k_tau_per_s=50.0, seed=5))
+    engine.advance(TICKS)
+    s = mx.TrajectorySettings(
+        outer="computed_torque", omega_rad_s=12.0, k_tau_per_s=50.0, repeat=True, hold=mode == "hold", duration_s=TICKS / 500.0
+    )
+    result, _ = mx.run_trajectory(s, ex.PLANTS["bench"], 5)
+    assert_same_samples(recorded(engine, mode, tmp_path), result.columns)
+
+
+def test_hybrid_force_dashboard_equals_simulate(tmp_path):
+    """The dashboard's hybrid force is simulate's E4 with the dashboard's table (its wider friction
+    smoothing, the step chosen for the slider's top force) and endless laps."""
+    from lab.dashboard.engine import ENDLESS_LAPS, TABLE_SLIP_M_S
+    from lab.dashboard.settings import RANGES
+
+    engine = Engine(Settings(mode="hybrid_force", force_n=120.0, k_tau_per_s=60.0, seed=2))
+    engine.advance(TICKS)
+    s = mx.HybridSettings(
+        force_n=120.0, k_tau_per_s=60.0, laps=ENDLESS_LAPS, table_slip_m_s=TABLE_SLIP_M_S, step_force_n=RANGES["force_n"][1]
+    )
+    result, _ = mx.run_hybrid_force(mx.HybridSettings(**{**s.__dict__, "duration_s": TICKS / 500.0}), ex.PLANTS["bench"], 2)
+    dash = recorded(engine, "hybrid_force", tmp_path)
+    assert {"fx", "fz", "x_ref", "fz_ref"} <= set(dash)
+    assert_same_samples(dash, result.columns)
+
+
 def test_hybrid_force_dashboard_ramps_the_force_as_e4(tmp_path):
     """The dashboard's hybrid force commands E4's quintic ramp (it used to ramp linearly); its table
     differs from E4's only in a wider friction smoothing (fewer RK4 steps a tick)."""

@@ -12,6 +12,32 @@ import numpy as np
 from lab.control.measurement import Measurement
 from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque
 from lab.errors import SimulationDiverged
+from lab.jit import kernel
+
+#: Layout of the hierarchy's state: seen (0/1), t of the last tick [s], the last clipped tau_d (3).
+HIERARCHY_STATE = 5
+
+
+@kernel
+def clipped_torque(effort, state, t, raw, tau, dtau):
+    """tau_d clipped to +-``effort`` into ``tau`` and its backward-difference rate into ``dtau``;
+    False (nothing written) if ``raw`` is not finite."""
+    for j in range(3):
+        if not np.isfinite(raw[j]):
+            return False
+    for j in range(3):
+        e = effort[j]
+        tau[j] = -e if raw[j] < -e else (e if raw[j] > e else raw[j])
+    if state[0] == 0.0 or t <= state[1]:
+        for j in range(3):
+            dtau[j] = 0.0
+    else:
+        for j in range(3):
+            dtau[j] = (tau[j] - state[2 + j]) / (t - state[1])
+    state[0], state[1] = 1.0, t
+    for j in range(3):
+        state[2 + j] = tau[j]
+    return True
 
 
 class TorqueHierarchy:
@@ -21,8 +47,7 @@ class TorqueHierarchy:
         self.torque_loop = torque_loop
         self.effort = np.asarray(effort_nm, dtype=float)
         self.velocity = EncoderVelocity()
-        self._tau_prev: np.ndarray | None = None
-        self._t_prev = 0.0
+        self.state = np.zeros(HIERARCHY_STATE)
 
     def joint_velocity(self, m: Measurement) -> list[float]:
         """Encoder-difference velocity of this tick [rad/s] (call once per tick, before ``currents``)."""
@@ -31,13 +56,8 @@ class TorqueHierarchy:
     def currents(self, m: Measurement, qd: list[float], tau_d) -> tuple[list[float], list[float]]:
         """(currents [mA], the clipped tau_d [N m]) for this tick."""
         raw = np.asarray(tau_d, dtype=float)
-        if not np.all(np.isfinite(raw)):
+        tau, dtau = np.zeros(3), np.zeros(3)
+        if not clipped_torque(self.effort, self.state, float(m.t), raw, tau, dtau):
             raise SimulationDiverged(f"outer loop returned a non-finite torque {raw.tolist()} at t = {m.t:.4f} s")
-        tau = np.clip(raw, -self.effort, self.effort)
-        if self._tau_prev is None or m.t <= self._t_prev:
-            dtau = np.zeros(3)
-        else:
-            dtau = (tau - self._tau_prev) / (m.t - self._t_prev)
-        self._tau_prev, self._t_prev = tau, m.t
         tau_l = tau.tolist()
         return self.torque_loop.current_ma(m, tau_l, dtau.tolist(), qd), tau_l

@@ -56,6 +56,10 @@ class HybridForce:
     def gain_dict(self) -> dict:
         return {"kp_per_s2": self.gains.kp_per_s2, "kv_per_s": self.gains.kv_per_s}
 
+    def pack(self) -> np.ndarray:
+        """K_p, K_v of (37) for the compiled core."""
+        return np.array([self.gains.kp_per_s2, self.gains.kv_per_s])
+
     def torque_ref(self, q, qd, x_d, xd_d, xdd_d, normal_force_n: float) -> np.ndarray:
         g, out = self.gains, np.zeros(3)
         v = [np.asarray(a, dtype=float) for a in (q, qd, x_d, xd_d, xdd_d)]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from lab.params import N_JOINTS
 
 
@@ -21,3 +23,6 @@ class ConstantCurrent:
 
     def currents_ma(self) -> list[float]:
         return [self.current_ma if j + 1 == self.joint else 0.0 for j in range(N_JOINTS)]
+
+    def pack(self) -> np.ndarray:
+        return np.array(self.currents_ma())

@@ -17,33 +17,56 @@ from lab.model.chamber import C_A, C_R, volumes
 from lab.model.valve import back_solve
 from lab.params import N_JOINTS, RobotParams
 
+#: Torque-loop kinds of the compiled core.
+NONLINEAR, PROPORTIONAL = 1, 2
+
 
 def _three(v: float | tuple[float, ...]) -> tuple[float, ...]:
     return (float(v),) * N_JOINTS if isinstance(v, (int, float)) else tuple(float(x) for x in v)
+
+
+#: Layout of an encoder-velocity state: seen (0/1), t of the last tick [s], the last angles (3).
+VELOCITY_STATE = 5
+
+
+@kernel
+def encoder_velocity(state, t, q, qd):
+    """Backward difference of the encoder angles into ``qd`` [rad/s] (zero on the first tick or
+    when time did not advance); ``state`` (VELOCITY_STATE floats) keeps the last tick."""
+    if state[0] == 0.0 or t <= state[1]:
+        for j in range(3):
+            qd[j] = 0.0
+    else:
+        dt = t - state[1]
+        for j in range(3):
+            qd[j] = (q[j] - state[2 + j]) / dt
+    state[0], state[1] = 1.0, t
+    for j in range(3):
+        state[2 + j] = q[j]
 
 
 class EncoderVelocity:
     """Backward difference of the encoder angles, (q[n] - q[n-1]) / T_c [rad/s]; zero on the first tick."""
 
     def __init__(self) -> None:
-        self._q: list[float] | None = None
-        self._t = 0.0
+        self.state = np.zeros(VELOCITY_STATE)
 
     def update(self, t: float, q: list[float]) -> list[float]:
-        if self._q is None or t <= self._t:
-            qd = [0.0] * N_JOINTS
-        else:
-            dt = t - self._t
-            qd = [(a - b) / dt for a, b in zip(q, self._q)]
-        self._q, self._t = list(q), t
-        return qd
+        qd = np.zeros(N_JOINTS)
+        encoder_velocity(self.state, float(t), np.asarray(q, dtype=float), qd)
+        return qd.tolist()
+
+
+@kernel
+def supply_is_lost(p_atm_pa, p_supply_nominal_pa, ps_pa):
+    """The measured supply below 10 % of its gauge range (NaN counts as lost)."""
+    return not ps_pa >= p_atm_pa + 0.1 * (p_supply_nominal_pa - p_atm_pa)
 
 
 def supply_lost(params: RobotParams, ps_pa: float) -> bool:
     """Whether the measured supply has fallen below 10 % of its gauge range: the valves then
     have no authority, and the torque loops hold safe (all currents 0: the air stays trapped)."""
-    air = params.air
-    return not ps_pa >= air.p_atm_pa + 0.1 * (air.p_supply_pa - air.p_atm_pa)
+    return supply_is_lost(params.air.p_atm_pa, params.air.p_supply_pa, float(ps_pa))
 
 
 def measured_torque_nm(params: RobotParams, m: Measurement) -> list[float]:
@@ -62,15 +85,26 @@ class ProportionalTorque:
 
     def __post_init__(self) -> None:
         self.kp_ma_per_nm = _three(self.kp_ma_per_nm)
+        self.act, self.air = actuator_coefficients(self.params), air_constants(self.params)
 
     def gains(self) -> dict:
         return {"kp_ma_per_nm": list(self.kp_ma_per_nm)}
 
+    kind = PROPORTIONAL
+
+    def pack(self) -> np.ndarray:
+        return np.asarray(self.kp_ma_per_nm, dtype=float)
+
     def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
-        if supply_lost(self.params, m.ps):
-            return [0.0] * N_JOINTS
-        tau = measured_torque_nm(self.params, m)
-        return [self.kp_ma_per_nm[j] * (tau_ref_nm[j] - tau[j]) for j in range(N_JOINTS)]
+        return torque_loop_ma(self, m, tau_ref_nm, dtau_ref_nm_s, [0.0] * N_JOINTS)
+
+
+@kernel
+def proportional_currents(act, kp, pa, pb, tau_ref, out):
+    """i = K_P (tau_d - r A (P_a - P_b)) for the three joints into ``out`` [mA] (compiled)."""
+    for j in range(3):
+        b = j * JOINT
+        out[j] = kp[j] * (tau_ref[j] - act[b + C_R] * act[b + C_A] * (pa[j] - pb[j]))
 
 
 @kernel
@@ -101,22 +135,53 @@ class NonlinearTorque:
 
     def __post_init__(self) -> None:
         self.k_tau_per_s = _three(self.k_tau_per_s)
-        self._act = actuator_coefficients(self.params)
+        self.act, self.air = actuator_coefficients(self.params), air_constants(self.params)
+
+    kind = NONLINEAR
+
+    def pack(self) -> np.ndarray:
+        return np.asarray(self.k_tau_per_s, dtype=float)
 
     def gains(self) -> dict:
         return {"k_tau_per_s": list(self.k_tau_per_s)}
 
     def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
         """Currents [mA]; ``qd`` [rad/s] is the caller's velocity estimate, else the encoder difference."""
-        p = self.params
         if qd is None:
             qd = self.velocity.update(m.t, m.q)
-        if supply_lost(p, m.ps):
-            return [0.0] * N_JOINTS
-        out = np.zeros(N_JOINTS)
-        nonlinear_currents(
-            self._act, p.air.k, p.valves[0].p_atm_pa, np.asarray(self.k_tau_per_s, dtype=float), np.asarray(m.q, dtype=float),
-            np.asarray(qd, dtype=float), np.asarray(m.pa, dtype=float), np.asarray(m.pb, dtype=float), float(m.ps),
-            np.asarray(tau_ref_nm, dtype=float), np.asarray(dtau_ref_nm_s, dtype=float), out,
-        )  # fmt: skip
-        return out.tolist()
+        return torque_loop_ma(self, m, tau_ref_nm, dtau_ref_nm_s, qd)
+
+
+#: Layout of the constants a torque loop needs besides its gains: k, P_atm of the valves,
+#: P_atm and the nominal supply of the air (for :func:`supply_is_lost`) [-, Pa, Pa, Pa].
+AIR_SIZE = 4
+
+
+def air_constants(params: RobotParams) -> np.ndarray:
+    air = params.air
+    return np.array([air.k, params.valves[0].p_atm_pa, air.p_atm_pa, air.p_supply_pa])
+
+
+@kernel
+def torque_loop_currents(kind, gains, act, air, q, qd, pa, pb, ps, tau_ref, dtau_ref, out):
+    """The torque loop ``kind`` (NONLINEAR: law (17), PROPORTIONAL) into ``out`` [mA]; all zero
+    when the supply is lost (safe hold). ``air``: :func:`air_constants`."""
+    if supply_is_lost(air[2], air[3], ps):
+        for j in range(3):
+            out[j] = 0.0
+    elif kind == NONLINEAR:
+        nonlinear_currents(act, air[0], air[1], gains, q, qd, pa, pb, ps, tau_ref, dtau_ref, out)
+    else:
+        proportional_currents(act, gains, pa, pb, tau_ref, out)
+
+
+def torque_loop_ma(loop, m: Measurement, tau_ref_nm, dtau_ref_nm_s, qd) -> list[float]:
+    """One tick of a torque loop object (its ``kind``, ``pack()``, ``act``, ``air``) from Python."""
+    out = np.zeros(N_JOINTS)
+    f = np.asarray
+    torque_loop_currents(
+        loop.kind, loop.pack(), loop.act, loop.air, f(m.q, dtype=float),
+        f(qd, dtype=float), f(m.pa, dtype=float), f(m.pb, dtype=float), float(m.ps), f(tau_ref_nm, dtype=float),
+        f(dtau_ref_nm_s, dtype=float), out,
+    )  # fmt: skip
+    return out.tolist()

@@ -71,6 +71,10 @@ class ComputedTorque:
     def gain_dict(self) -> dict:
         return {"omega_rad_s": self.omega.tolist()}
 
+    def pack(self) -> np.ndarray:
+        """K_p (3), K_v (3) for the compiled core."""
+        return np.concatenate([self.kp, self.kv])
+
     def torque_ref(self, q, qd, q_d, qd_d, qdd_d) -> np.ndarray:
         out = np.zeros(3)
         computed_torque(self.arm.coefficients, _vec(q), _vec(qd), _vec(q_d), _vec(qd_d), _vec(qdd_d), self.kp, self.kv, out)
@@ -96,6 +100,10 @@ class SlotineLi:
 
     def gain_dict(self) -> dict:
         return {"lambda_per_s": self.lam.tolist(), "kd_nm_s": self.kd.tolist()}
+
+    def pack(self) -> np.ndarray:
+        """Lambda (3), K_D (3) for the compiled core."""
+        return np.concatenate([self.lam, self.kd])
 
     def torque_ref(self, q, qd, q_d, qd_d, qdd_d) -> np.ndarray:
         out = np.zeros(3)

@@ -15,63 +15,73 @@ and keeps the display buffers; a diverging plant raises ``SimulationDiverged``.
 from __future__ import annotations
 
 import io
-import math
 import tempfile
 import zipfile
-from collections import deque
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from lab.control.hierarchy import TorqueHierarchy
-from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
-from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
-from lab.control.torque import EncoderVelocity, NonlinearTorque, ProportionalTorque, measured_torque_nm
-from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
+from lab.control.hybrid import estimate_tip_force_n
+from lab.control.torque import EncoderVelocity, measured_torque_nm
 from lab.dashboard.ring import Ring
 from lab.dashboard.settings import RANGES, REBUILD, Settings, checked
 from lab.logs import write_run
 from lab.model.arm import ArmModel
-from lab.params import N_JOINTS, load_params
-from lab.sim.experiments import PlantSettings, balanced_pressures, make_plant, mid_stroke_q, sidecar
-from lab.sim.motion_experiments import e4_table
+from lab.params import load_params
+from lab.sim import experiments as ex
+from lab.sim import motion_experiments as mx
 from lab.sim.mystery import draw_mystery
-from lab.sim.sensors import Sensors
-from lab.sim.simulator import MEASURED_COLUMNS, Simulation
+from lab.sim.simulator import MEASURED_COLUMNS
 
 DISPLAY_EVERY = 5  #: one display sample every 5 ticks (100 Hz at 500 Hz)
 DISPLAY_SECONDS = 5.0  #: the plots' window [s]
 RECORD_SECONDS = 20.0  #: how much a recording can hold [s]
 ERROR_WINDOW_S = 2.0  #: running RMS / peak errors over this window [s]
+#: The dashboard's table: E4's, with a wider Coulomb smoothing than its 5 mm/s (4 RK4 steps a
+#: tick instead of ~20), the step chosen for the force slider's top
+TABLE_SLIP_M_S = 0.02
+ENDLESS_LAPS = 1e6
 
 
 class Channel:
-    """One simulation with its display and record buffers."""
+    """One simulation (an experiment's :class:`lab.sim.experiments.Setup`) with its display and record buffers."""
 
-    def __init__(self, name: str, sim: Simulation, ref_names: tuple[str, ...], meta: dict) -> None:
-        self.name, self.sim, self.meta = name, sim, meta
-        self.names = MEASURED_COLUMNS + ref_names
+    def __init__(self, name: str, setup: ex.Setup, ps: ex.PlantSettings, seed: int) -> None:
+        self.name, self.setup, self.ps = name, setup, ps
+        self.sim = setup.start(ps, seed)
+        self.names = MEASURED_COLUMNS + setup.law.ref_names
         self.index = {n: k for k, n in enumerate(self.names)}
-        rate = sim.rate_hz
+        rate = self.sim.rate_hz
         self.display = Ring(int(DISPLAY_SECONDS * rate / DISPLAY_EVERY), len(self.names))  #: the plots' rows
-        self.record: deque[list[float]] = deque(maxlen=int(RECORD_SECONDS * rate))
-        self.last: list[float] | None = None
-        #: ``derived(row, sim) -> float`` adds one value per display row (the hybrid's force estimate)
+        self.record = Ring(int(RECORD_SECONDS * rate), len(self.names))
+        self.last: np.ndarray | None = None
+        #: ``derived(row) -> float`` adds one value per display row (the hybrid's force estimate)
         self.derived = None
         self.derived_values = Ring(self.display.capacity, 1)
         self.last_estimate: np.ndarray | None = None
+        self._rows = np.zeros((0, len(self.names)))
+        self._states = np.zeros((0, len(self.sim.x)))
 
-    def step(self) -> None:
-        # a tuple of floats: the garbage collector stops tracking it, so the 20 s record
-        # (10 000 rows a channel) costs no collection pauses
-        row = tuple(self.sim.step())
-        self.record.append(row)
-        if self.sim.n % DISPLAY_EVERY == 0:
+    @property
+    def meta(self) -> dict:
+        """The sidecar of a recording: the experiment's, with the gains as they are now."""
+        meta = self.setup.sidecar(self.ps)
+        return {**meta, "description": f"dashboard ({self.name}): {meta['description']}"}
+
+    def advance(self, n_ticks: int) -> None:
+        """``n_ticks`` ticks (compiled, without the GIL, unless the plant has a Python effect)."""
+        if len(self._rows) < n_ticks:
+            self._rows = np.zeros((n_ticks, len(self.names)))
+            self._states = np.zeros((n_ticks, len(self.sim.x)))
+        rows = self._rows[:n_ticks]
+        n0 = self.sim.n
+        self.sim.advance(n_ticks, rows, self._states[:n_ticks])
+        self.record.extend(rows)
+        for row in rows[(-(n0 + 1)) % DISPLAY_EVERY :: DISPLAY_EVERY]:  # the rows after which sim.n % 5 == 0
             self.display.append(row)
             if self.derived is not None:
-                self.derived_values.append(self.derived(row, self.sim))
-        self.last = row
+                self.derived_values.append(self.derived(row))
+        self.last = rows[-1].copy()
 
     def display_array(self) -> np.ndarray:
         """The display rows (rows x columns): a view of the ring, not a copy."""
@@ -82,9 +92,10 @@ class Channel:
 
     def columns(self, n_rows: int | None = None) -> dict[str, np.ndarray]:
         """The record as run columns: its last ``n_rows`` rows (all by default), ``t`` from 0."""
-        rows = self.record if n_rows is None else list(self.record)[-n_rows:]
-        data = np.array(rows)
-        cols = {n: np.ascontiguousarray(data[:, k]) for n, k in self.index.items()}
+        data = self.record.view()
+        if n_rows is not None:
+            data = data[-n_rows:]
+        cols = {n: np.array(data[:, k]) for n, k in self.index.items()}
         if not self.sim.has_table:
             for n in ("fx", "fy", "fz"):
                 del cols[n]
@@ -105,9 +116,9 @@ class Engine:
 
     # --- construction -----------------------------------------------------------------------
 
-    def plant_settings(self) -> PlantSettings:
+    def plant_settings(self) -> ex.PlantSettings:
         s = self.settings
-        return PlantSettings(
+        return ex.PlantSettings(
             p_supply_pa=s.p_supply_pa,
             valve_dynamics=s.valve_dynamics,
             current_limit_ma=s.driver_limit_ma,
@@ -115,95 +126,48 @@ class Engine:
             effects=(draw_mystery(s.mystery_seed).spec,) if s.mystery_seed >= 0 else (),
         )
 
+    def experiment_settings(self, channel: str | None = None):
+        """The settings of the experiment this session runs (``simulate``'s dataclasses): the
+        torque sine under the ``channel`` law, the endless five-pose tour (or the hold), or E4's
+        circle with the dashboard's table and endless laps."""
+        s = self.settings
+        loop = {"k_tau_per_s": s.k_tau_per_s, "kp_ma_per_nm": s.kp_ma_per_nm}
+        if s.mode == "torque_sine":
+            return ex.TorqueSineSettings(
+                joint=s.joint, amplitude_nm=s.amplitude_nm, frequency_hz=s.frequency_hz, controller=channel, **loop
+            )
+        if s.mode == "hybrid_force":
+            return mx.HybridSettings(
+                force_n=s.force_n, laps=ENDLESS_LAPS, table_slip_m_s=TABLE_SLIP_M_S, step_force_n=RANGES["force_n"][1], **loop
+            )
+        return mx.TrajectorySettings(
+            outer=s.outer, omega_rad_s=s.omega_rad_s, lambda_per_s=s.lambda_per_s, repeat=True, hold=s.mode == "hold", **loop
+        )
+
+    def _setup(self, ps: ex.PlantSettings, es) -> ex.Setup:
+        if isinstance(es, ex.TorqueSineSettings):
+            return ex.torque_sine_setup(es, ps, self.params, self.arm)
+        if isinstance(es, mx.HybridSettings):
+            return mx.hybrid_setup(es, ps, self.params, self.arm)
+        return mx.trajectory_setup(es, ps, self.params, self.arm)
+
     def rebuild(self) -> None:
         """New simulations for the current settings, from their start."""
         s = self.settings
         ps = self.plant_settings()
-        if s.mode == "torque_sine":
-            self.channels = [self._torque_channel(ps, name) for name in ("nonlinear", "proportional")]
-        else:
-            self.channels = [self._arm_channel(ps)]
-        self.apply_gains()
-
-    def _torque_channel(self, ps: PlantSettings, name: str) -> Channel:
-        s = self.settings
-        plant = make_plant(ps, (1, 2, 3), self.params, self.arm)
-        q = mid_stroke_q(plant.params)
-        p0 = 0.55 * plant.p_supply_pa
-        x0 = plant.initial_state(q, [p0] * 3, [p0] * 3)
-        ctrl = NonlinearTorque(plant.params) if name == "nonlinear" else ProportionalTorque(plant.params)
-        jt = s.joint - 1
-
-        def policy(m):
-            st = self.settings
-            w = 2.0 * math.pi * st.frequency_hz
-            tau, dtau = [0.0] * N_JOINTS, [0.0] * N_JOINTS
-            tau[jt] = st.amplitude_nm * math.sin(w * m.t)
-            dtau[jt] = st.amplitude_nm * w * math.cos(w * m.t)
-            return ctrl.current_ma(m, tau, dtau), tau
-
-        sim = Simulation(plant, Sensors(plant.params.sensors, s.seed), ps.rate_hz, x0, policy)
-        meta = sidecar("torque_sine", ps, plant, {"name": ctrl.name}, f"dashboard: sine on joint {s.joint}, {name} torque law")
-        ch = Channel(name, sim, ("tau_ref1", "tau_ref2", "tau_ref3"), meta)
-        ch.controller = ctrl
-        return ch
-
-    def _arm_channel(self, ps: PlantSettings) -> Channel:
-        s = self.settings
-        arm = self.arm
-        table = None
+        names = ("nonlinear", "proportional") if s.mode == "torque_sine" else (s.mode,)
+        self.channels = [Channel(name, self._setup(ps, self.experiment_settings(name)), ps, s.seed) for name in names]
         if s.mode == "hybrid_force":
-            circle = TableCircle(force_n=s.force_n, laps=1e6)
-            # E4's table, with a wider Coulomb smoothing than its 5 mm/s (4 RK4 steps a tick instead of ~20)
-            table = replace(e4_table(circle, RANGES["force_n"][1]), slip_smoothing_m_s=0.02)
-            q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])
-        else:
-            traj = FivePoseTrajectory()
-            q0 = np.array(traj.start_rad())
-        plant = make_plant(ps, (), self.params, arm, table=table)
-        x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, arm.gravity(q0)))
-        torque = NonlinearTorque(plant.params)
-        level1 = TorqueHierarchy(torque, arm.effort_nm)
-        if s.mode == "hybrid_force":
-            outer = HybridForce(arm)
-            names = ("x_ref", "y_ref", "z_ref", "fz_ref", "tau_ref1", "tau_ref2", "tau_ref3")
-
-            def policy(m):
-                fn = self.settings.force_n * circle.force_ramp(m.t)  # E4's quintic ramp, the live force
-                x_d, xd_d, xdd_d = circle.sample(m.t)
-                qd = level1.joint_velocity(m)
-                currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, x_d, xd_d, xdd_d, fn))
-                return currents, [*x_d, -fn, *tau]
-
-            experiment, text = "hybrid_force", "dashboard: circle on the table"
-        else:
-            outer = SlotineLi(arm) if s.outer == "slotine_li" else ComputedTorque(arm)
-            names = ("q_ref1", "q_ref2", "q_ref3", "tau_ref1", "tau_ref2", "tau_ref3")
-            hold = s.mode == "hold"
-            period = traj.duration_s
-
-            def policy(m):
-                q_d, qd_d, qdd_d = clip_to_limits(*traj.sample(0.0 if hold else m.t % period), arm.q_lower_rad, arm.q_upper_rad)
-                qd = level1.joint_velocity(m)
-                currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, q_d, qd_d, qdd_d))
-                return currents, [*q_d, *tau]
-
-            experiment, text = ("free" if hold else "trajectory"), f"dashboard: {s.mode} with {outer.name}"
-        sim = Simulation(plant, Sensors(plant.params.sensors, s.seed), ps.rate_hz, x0, policy)
-        meta = sidecar(experiment, ps, plant, {"name": f"{outer.name}+{torque.name}"}, text)
-        ch = Channel(s.mode, sim, names, meta)
-        ch.controller, ch.outer = torque, outer
-        if s.mode == "hybrid_force":
+            ch = self.channels[0]
             velocity = EncoderVelocity()  # the display's own, from the displayed encoder angles
 
-            def derived(row, sim):
+            def derived(row):
                 ch.last_estimate = self._estimate_n(ch, row, velocity.update(row[0], row[1:4]))
                 return float(ch.last_estimate[2])
 
             ch.derived = derived
-        return ch
 
-    def _estimate_n(self, ch: Channel, row: list[float], qd) -> np.ndarray:
+    def _estimate_n(self, ch: Channel, row, qd) -> np.ndarray:
         """The pressure-based tip force on the table [N] (§5.6) from one logged row."""
         ix = ch.index
         q = [row[ix[f"q{j}"]] for j in (1, 2, 3)]
@@ -225,20 +189,19 @@ class Engine:
             self.apply_gains()
 
     def apply_gains(self) -> None:
-        s = self.settings
+        """The live settings (gains, the sine, the force) into the running laws, their state kept."""
         for ch in self.channels:
-            c = ch.controller
-            if isinstance(c, NonlinearTorque):
-                c.k_tau_per_s = (s.k_tau_per_s,) * 3
-            else:
-                c.kp_ma_per_nm = (s.kp_ma_per_nm,) * 3
-            outer = getattr(ch, "outer", None)
-            if isinstance(outer, ComputedTorque):
-                outer.__init__(self.arm, ComputedTorqueGains(s.omega_rad_s))
-            elif isinstance(outer, SlotineLi):
-                outer.__init__(self.arm, SlotineLiGains(s.lambda_per_s))
-            elif isinstance(outer, HybridForce):
-                outer.gains = HybridGains()
+            law = self._setup_law(ch)
+            ch.setup.law.update(reference=law.reference, outer=law.outer, torque_loop=law.torque_loop)
+
+    def _setup_law(self, ch: Channel):
+        es = self.experiment_settings(ch.name)
+        params, arm = ch.setup.plant.params, ch.setup.plant.nominal_arm
+        if isinstance(es, ex.TorqueSineSettings):
+            return ex.torque_sine_law(es, params)
+        if isinstance(es, mx.HybridSettings):
+            return mx.hybrid_law(es, params, arm)
+        return mx.trajectory_law(es, params, arm)
 
     # --- running ----------------------------------------------------------------------------
 
@@ -251,10 +214,10 @@ class Engine:
         return self.channels[0].sim.t
 
     def advance(self, n_ticks: int) -> None:
-        """Step every simulation ``n_ticks`` ticks (raises SimulationDiverged)."""
+        """Step every simulation ``n_ticks`` ticks (raises SimulationDiverged); the ticks run in the
+        compiled core without the GIL, so sessions advance in parallel from several threads."""
         for ch in self.channels:
-            for _ in range(n_ticks):
-                ch.step()
+            ch.advance(n_ticks)
 
     # --- what the page shows ----------------------------------------------------------------
 

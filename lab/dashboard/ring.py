@@ -26,6 +26,14 @@ class Ring:
         self._buf[i + self.capacity] = row
         self.count += 1
 
+    def extend(self, rows: np.ndarray) -> None:
+        """Append the rows of a (n x columns) array, oldest first."""
+        kept = rows[-self.capacity :]
+        idx = (self.count + len(rows) - len(kept) + np.arange(len(kept))) % self.capacity
+        self._buf[idx] = kept
+        self._buf[idx + self.capacity] = kept
+        self.count += len(rows)
+
     def __len__(self) -> int:
         return min(self.count, self.capacity)
 

@@ -172,13 +172,21 @@ def back_solve_current_ma(
     return back_solve(valve_coefficients(valve), *args, valve.p_atm_pa, float(s_max))
 
 
+@kernel
+def dac_quantise(step_ma, top_code, i_ma):
+    """The nearest code of ``step_ma`` to ``i_ma`` (ties to even), clipped to +-``top_code``, in mA (compiled)."""
+    u = i_ma / step_ma
+    u = top_code + 1.0 if u > top_code + 1.0 else (-top_code - 1.0 if u < -top_code - 1.0 else u)
+    code = round(u)
+    code = top_code if code > top_code else (-top_code if code < -top_code else code)
+    return code * step_ma
+
+
 def dac_quantise_ma(valve: ValveParams, i_ma: float) -> float:
     """The current the 12-bit mid-tread D/A sends: the nearest code of 20/4095 mA, clipped to +-2047."""
-    step = valve.dac_step_ma
-    code = round(i_ma / step)
-    top = valve.dac_max_code
-    code = top if code > top else (-top if code < -top else code)
-    return code * step
+    if not math.isfinite(i_ma):
+        raise ValueError(f"D/A input {i_ma!r} mA is not finite")
+    return dac_quantise(valve.dac_step_ma, float(valve.dac_max_code), float(i_ma))
 
 
 # --- The theoretical orifice law (14), the paper's comparison model ----------------------

@@ -7,9 +7,11 @@ are plain frozen dataclasses so the command line can set any field by name (``--
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from lab.control.law import ControlLaw
 from lab.control.open_loop import ConstantCurrent
+from lab.control.references import TorqueSine
 from lab.control.torque import NonlinearTorque, ProportionalTorque
 from lab.logs import FORMAT
 from lab.model.arm import ArmModel
@@ -17,7 +19,7 @@ from lab.params import N_JOINTS, RobotParams, load_params
 from lab.sim.effects import Friction, ValveDynamics, parse_effect
 from lab.sim.plant import Plant, PlantOptions, TableContact
 from lab.sim.sensors import Sensors
-from lab.sim.simulator import MAX_SUBSTEPS, SimResult, Simulator
+from lab.sim.simulator import MAX_SUBSTEPS, SimResult, Simulation, Simulator, start
 from lab.valve_file import read_valve_file
 
 ALL_JOINTS = (1, 2, 3)
@@ -70,9 +72,7 @@ class PlantSettings:
         _require(200.0 <= self.rate_hz <= 2000.0, "rate_hz", self.rate_hz, "must be in 200..2000 Hz")
         _require(2.0e5 <= self.p_supply_pa <= 1.2e6, "p_supply_pa", self.p_supply_pa, "must be an absolute 2e5..1.2e6 Pa")
         _require(0.0 < self.current_limit_ma <= 10.0, "current_limit_ma", self.current_limit_ma, "must be in (0, 10] mA")
-        _require(
-            0 <= self.substeps <= MAX_SUBSTEPS, "substeps", self.substeps, f"must be in 0..{MAX_SUBSTEPS} (0 = automatic)"
-        )
+        _require(0 <= self.substeps <= MAX_SUBSTEPS, "substeps", self.substeps, f"must be in 0..{MAX_SUBSTEPS} (0 = automatic)")
 
 
 @dataclass(frozen=True)
@@ -209,10 +209,36 @@ def sidecar(experiment: str, ps: PlantSettings, plant: Plant, controller: dict, 
     }
 
 
-def run_valve_test(
-    experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0, effects: tuple = ()
-) -> tuple[SimResult, dict]:
-    """E1 (valve_fill / valve_exhaust): returns the result and the sidecar."""
+@dataclass
+class Setup:
+    """One experiment ready to run, the one definition ``simulate``, ``reproduce``, the dashboard
+    and the lessons share: the plant, its start state, the control law, how long, the sidecar's words."""
+
+    experiment: str
+    plant: Plant
+    x0: list[float]
+    law: ControlLaw
+    duration_s: float
+    description: str
+    extra: dict = field(default_factory=dict)
+
+    def sidecar(self, ps: PlantSettings) -> dict:
+        """The LOG_FORMAT.md sidecar of a run of this setup (the law's gains as they are now)."""
+        return sidecar(self.experiment, ps, self.plant, self.law.describe(), self.description, **self.extra)
+
+    def start(self, ps: PlantSettings, seed: int) -> Simulation:
+        """A live run of this setup (the dashboard steps it), the same as :meth:`run`'s."""
+        sensors = Sensors(self.plant.params.sensors, seed, ps.sensor_noise)
+        return start(self.plant, sensors, ps.rate_hz, self.x0, self.law, ps.substeps or None)
+
+    def run(self, ps: PlantSettings, seed: int) -> tuple[SimResult, dict]:
+        """The whole run (compiled unless the plant has a Python effect) and its sidecar."""
+        result = make_simulator(self.plant, ps, seed).run(self.x0, self.duration_s, self.law)
+        return result, self.sidecar(ps)
+
+
+def valve_test_setup(experiment: str, s: ValveTestSettings, ps: PlantSettings, effects: tuple = ()) -> Setup:
+    """E1 (valve_fill / valve_exhaust): the chamber under test at its largest volume, a constant current."""
     fill = experiment == "valve_fill"
     sign = 1.0 if (s.chamber == "a") == fill else -1.0  # positive current fills A and exhausts B
     plant = make_plant(ps, ALL_JOINTS, extra_effects=effects)
@@ -227,50 +253,44 @@ def run_valve_test(
     j = s.joint - 1
     pa[j], pb[j] = (start, other) if s.chamber == "a" else (other, start)
     x0 = plant.initial_state(q, pa, pb)
-    command = ConstantCurrent(s.joint, sign * s.current_ma)
-    sim = make_simulator(plant, ps, seed)
-    held = command.currents_ma()
-    result = sim.run(x0, s.duration_s, lambda m: (held, []))
+    law = ControlLaw(ConstantCurrent(s.joint, sign * s.current_ma))
+    text = f"{'fill' if fill else 'exhaust'} of joint {s.joint} chamber {s.chamber}"
+    return Setup(experiment, plant, x0, law, s.duration_s, text)
+
+
+def run_valve_test(
+    experiment: str, s: ValveTestSettings, ps: PlantSettings, seed: int = 0, effects: tuple = ()
+) -> tuple[SimResult, dict]:
+    """E1 (valve_fill / valve_exhaust): returns the result and the sidecar."""
+    setup = valve_test_setup(experiment, s, ps, effects)
+    result, _ = setup.run(ps, seed)
     sent = float(result.columns[f"i{s.joint}"][0])
-    meta = sidecar(
-        experiment,
-        ps,
-        plant,
-        {"name": command.name, "gains": command.gains()},
-        f"{'fill' if fill else 'exhaust'} of joint {s.joint} chamber {s.chamber} at {sent:+.4f} mA",
-        valve_test={"joint": s.joint, "chamber": s.chamber, "current_ma": sent},
+    setup.description += f" at {sent:+.4f} mA"
+    setup.extra = {"valve_test": {"joint": s.joint, "chamber": s.chamber, "current_ma": sent}}
+    return result, setup.sidecar(ps)
+
+
+def torque_sine_law(s: TorqueSineSettings, params: RobotParams) -> ControlLaw:
+    """E2's law: the torque loop of ``s`` following its sine."""
+    return ControlLaw(make_torque_loop(params, s), TorqueSine(s.joint, s.amplitude_nm, s.frequency_hz, s.offset_nm))
+
+
+def torque_sine_setup(s: TorqueSineSettings, ps: PlantSettings, params: RobotParams | None = None, arm=None) -> Setup:
+    """E2: a sine torque reference on one joint, every joint locked (the driven one at ``stroke_fraction``)."""
+    plant = make_plant(ps, ALL_JOINTS, params, arm)
+    p0 = s.p_mean_fraction * ps.p_supply_pa
+    q = mid_stroke_q(plant.params)
+    cyl = plant.params.cylinders[s.joint - 1]
+    q[s.joint - 1] = cyl.q_a_end_rad + s.stroke_fraction * cyl.theta_max_rad
+    x0 = plant.initial_state(q, [p0] * N_JOINTS, [p0] * N_JOINTS)
+    law = torque_sine_law(s, plant.params)
+    text = (
+        f"{s.amplitude_nm:g} N·m, {s.frequency_hz:g} Hz sine (offset {s.offset_nm:g} N·m) on joint {s.joint} "
+        f"at {100 * s.stroke_fraction:.0f} % stroke, arm held stationary"
     )
-    return result, meta
+    return Setup("torque_sine", plant, x0, law, s.duration_s, text)
 
 
 def run_torque_sine(s: TorqueSineSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E2: a sine torque reference on one joint, every joint locked (the driven one at ``stroke_fraction``)."""
-    plant = make_plant(ps, ALL_JOINTS)
-    params = plant.params
-    p0 = s.p_mean_fraction * ps.p_supply_pa
-    q = mid_stroke_q(params)
-    cyl = params.cylinders[s.joint - 1]
-    q[s.joint - 1] = cyl.q_a_end_rad + s.stroke_fraction * cyl.theta_max_rad
-    x0 = plant.initial_state(q, [p0] * N_JOINTS, [p0] * N_JOINTS)
-    ctrl = make_torque_loop(params, s)
-    w = 2.0 * math.pi * s.frequency_hz
-    jt = s.joint - 1
-
-    def policy(m):
-        tau = [0.0] * N_JOINTS
-        dtau = [0.0] * N_JOINTS
-        tau[jt] = s.offset_nm + s.amplitude_nm * math.sin(w * m.t)
-        dtau[jt] = s.amplitude_nm * w * math.cos(w * m.t)
-        return ctrl.current_ma(m, tau, dtau), tau
-
-    sim = make_simulator(plant, ps, seed)
-    result = sim.run(x0, s.duration_s, policy, tuple(f"tau_ref{j + 1}" for j in range(N_JOINTS)))
-    meta = sidecar(
-        "torque_sine",
-        ps,
-        plant,
-        {"name": ctrl.name, "gains": ctrl.gains()},
-        f"{s.amplitude_nm:g} N·m, {s.frequency_hz:g} Hz sine (offset {s.offset_nm:g} N·m) on joint {s.joint} "
-        f"at {100 * s.stroke_fraction:.0f} % stroke, arm held stationary",
-    )
-    return result, meta
+    return torque_sine_setup(s, ps).run(ps, seed)

@@ -6,20 +6,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from lab.control.hierarchy import TorqueHierarchy
 from lab.control.hybrid import HybridForce, HybridGains
-from lab.control.references import FivePoseTrajectory, TableCircle, clip_to_limits
+from lab.control.law import ControlLaw
+from lab.control.references import FivePoseTrajectory, TableCircle
 from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
+from lab.model.arm import ArmModel
+from lab.params import RobotParams
 from lab.sim.experiments import (
     PlantSettings,
+    Setup,
     _finite_positive,
     _require,
     balanced_pressures,
     check_torque_loop,
     make_plant,
-    make_simulator,
     make_torque_loop,
-    sidecar,
 )
 from lab.sim.plant import TableContact
 from lab.sim.simulator import SimResult
@@ -39,6 +40,8 @@ class TrajectorySettings:
     lambda_per_s: float = 8.0  #: Slotine-Li Lambda
     kd_scale: float = 1.0  #: Slotine-Li K_D = kd_scale * (8, 15, 4) N m s/rad
     duration_s: float = 12.5
+    repeat: bool = False  #: the tour starts again after (a) (the dashboard runs it on and on)
+    hold: bool = False  #: the reference stays at pose (a): the arm held by the same hierarchy
 
     def __post_init__(self) -> None:
         _require(self.outer in OUTER_LOOPS, "outer", self.outer, f"must be one of {', '.join(OUTER_LOOPS)}")
@@ -62,81 +65,76 @@ class HybridSettings:
     kv_per_s: float = 60.0
     table_friction: float = 0.1  #: Teflon on the table
     duration_s: float = 13.5  #: 1 s force ramp, 1 s speed ramp, 3 laps
+    table_slip_m_s: float = 5e-3  #: tanh smoothing velocity of the table's Coulomb friction [m/s]
+    step_force_n: float = 0.0  #: the normal force the RK4 step is chosen for (0: force_n; the dashboard: its slider's top)
 
     def __post_init__(self) -> None:
         _require(math.isfinite(self.force_n) and 0 <= self.force_n <= 400.0, "force_n", self.force_n, "must be in 0..400 N")
         check_torque_loop(self)
-        for name in ("laps", "kp_per_s2", "kv_per_s", "table_friction"):
+        _require(
+            math.isfinite(self.table_slip_m_s) and self.table_slip_m_s > 0, "table_slip_m_s", self.table_slip_m_s, "must be > 0"
+        )
+        for name in ("laps", "kp_per_s2", "kv_per_s", "table_friction", "step_force_n"):
             v = getattr(self, name)
             _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
         _finite_positive("duration_s", self.duration_s)
 
 
-def e4_table(circle: TableCircle, max_force_n: float, friction_coeff: float = 0.1) -> TableContact:
+def e4_table(circle: TableCircle, max_force_n: float, friction_coeff: float = 0.1, slip_m_s: float = 5e-3) -> TableContact:
     """E4's table under ``circle``: Teflon on the table; the step is chosen for ``max_force_n`` [N]."""
-    return TableContact(plane_z_m=circle.plane_z_m, friction_coeff=friction_coeff, max_normal_force_n=1.3 * max_force_n + 20.0)
+    return TableContact(
+        plane_z_m=circle.plane_z_m, friction_coeff=friction_coeff, max_normal_force_n=1.3 * max_force_n + 20.0,
+        slip_smoothing_m_s=slip_m_s,
+    )  # fmt: skip
 
 
-def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
-    """E3 through the hierarchy: outer law (28) or (33), torque loop (17)."""
-    plant = make_plant(ps, ())
-    arm, params = plant.nominal_arm, plant.params  # the controllers know the nominal arm
-    traj = FivePoseTrajectory()
-    q0 = traj.start_rad()
-    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, plant.arm.gravity(q0)))
+def trajectory_law(s: TrajectorySettings, params: RobotParams, arm: ArmModel) -> ControlLaw:
+    """E3's law on the arm the controllers know: the tour, the outer law of ``s``, its torque loop."""
     if s.outer == "computed_torque":
         outer = ComputedTorque(arm, ComputedTorqueGains(s.omega_rad_s))
     else:
         outer = SlotineLi(arm, SlotineLiGains(s.lambda_per_s, tuple(s.kd_scale * k for k in (8.0, 15.0, 4.0))))
-    torque_loop = make_torque_loop(params, s)
-    level1 = TorqueHierarchy(torque_loop, arm.effort_nm)
-    lo, hi = arm.q_lower_rad, arm.q_upper_rad
+    return ControlLaw(make_torque_loop(params, s), FivePoseTrajectory(repeat=s.repeat, hold=s.hold), outer)
 
-    def policy(m):
-        q_d, qd_d, qdd_d = clip_to_limits(*traj.sample(m.t), lo, hi)  # references never leave the joint limits
-        qd = level1.joint_velocity(m)
-        currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, q_d, qd_d, qdd_d))
-        return currents, [*q_d.tolist(), *tau]
 
-    names = ("q_ref1", "q_ref2", "q_ref3", "tau_ref1", "tau_ref2", "tau_ref3")
-    result = make_simulator(plant, ps, seed).run(x0, s.duration_s, policy, names)
-    meta = sidecar(
-        "trajectory",
-        ps,
-        plant,
-        {"name": f"{outer.name}+{torque_loop.name}", "gains": {**outer.gain_dict(), **torque_loop.gains()}},
-        "E3 five-pose trajectory (a)-(e)-(a), 2 s quintic moves, 0.5 s dwells",
+def hybrid_law(s: HybridSettings, params: RobotParams, arm: ArmModel) -> ControlLaw:
+    """E4's law on the arm the controllers know: the circle, (36)-(37), the torque loop of ``s``."""
+    circle = TableCircle(force_n=s.force_n, laps=s.laps)
+    return ControlLaw(make_torque_loop(params, s), circle, HybridForce(arm, HybridGains(s.kp_per_s2, s.kv_per_s)))
+
+
+def trajectory_setup(
+    s: TrajectorySettings, ps: PlantSettings, params: RobotParams | None = None, arm: ArmModel | None = None
+) -> Setup:
+    """E3 through the hierarchy: outer law (28) or (33), torque loop (17); the controllers know the nominal arm."""
+    plant = make_plant(ps, (), params, arm)
+    law = trajectory_law(s, plant.params, plant.nominal_arm)
+    q0 = law.reference.start_rad()
+    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, plant.arm.gravity(q0)))
+    text = "E3 hold at pose (a)" if s.hold else "E3 five-pose trajectory (a)-(e)-(a), 2 s quintic moves, 0.5 s dwells"
+    return Setup("free" if s.hold else "trajectory", plant, x0, law, s.duration_s, text)
+
+
+def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
+    """E3 through the hierarchy: outer law (28) or (33), torque loop (17)."""
+    return trajectory_setup(s, ps).run(ps, seed)
+
+
+def hybrid_setup(s: HybridSettings, ps: PlantSettings, params: RobotParams | None = None, arm: ArmModel | None = None) -> Setup:
+    """E4: hybrid control (36)-(37) with the F/T sensor only monitored."""
+    circle = TableCircle(force_n=s.force_n, laps=s.laps)
+    table = e4_table(circle, s.step_force_n or s.force_n, s.table_friction, s.table_slip_m_s)
+    plant = make_plant(ps, (), params, arm, table=table)
+    law = hybrid_law(s, plant.params, plant.nominal_arm)
+    q0 = plant.nominal_arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])  # elbow up
+    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, plant.arm.gravity(q0)))
+    text = (
+        f"E4 circle on the table pressing {s.force_n:g} N; fz and fz_ref are the force on the table along base z "
+        "(pressing down is negative)"
     )
-    return result, meta
+    return Setup("hybrid_force", plant, x0, law, min(s.duration_s, circle.duration_s), text)
 
 
 def run_hybrid_force(s: HybridSettings, ps: PlantSettings, seed: int = 0) -> tuple[SimResult, dict]:
     """E4: hybrid control (36)-(37) with the F/T sensor only monitored."""
-    circle = TableCircle(force_n=s.force_n, laps=s.laps)
-    table = e4_table(circle, s.force_n, s.table_friction)
-    plant = make_plant(ps, (), table=table)
-    arm, params = plant.nominal_arm, plant.params
-    q0 = arm.tip_inverse_kinematics(circle.start_m(), [0.0, math.radians(20.0), math.radians(-100.0)])  # elbow up
-    x0 = plant.initial_state(q0, *balanced_pressures(plant, q0, plant.arm.gravity(q0)))
-    outer = HybridForce(arm, HybridGains(s.kp_per_s2, s.kv_per_s))
-    torque_loop = make_torque_loop(params, s)
-    level1 = TorqueHierarchy(torque_loop, arm.effort_nm)
-
-    def policy(m):
-        x_d, xd_d, xdd_d = circle.sample(m.t)
-        fn = circle.normal_force_n(m.t)
-        qd = level1.joint_velocity(m)
-        currents, tau = level1.currents(m, qd, outer.torque_ref(m.q, qd, x_d, xd_d, xdd_d, fn))
-        return currents, [*x_d, -fn, *tau]
-
-    names = ("x_ref", "y_ref", "z_ref", "fz_ref", "tau_ref1", "tau_ref2", "tau_ref3")
-    result = make_simulator(plant, ps, seed).run(x0, min(s.duration_s, circle.duration_s), policy, names)
-    meta = sidecar(
-        "hybrid_force",
-        ps,
-        plant,
-        {"name": f"{outer.name}+{torque_loop.name}", "gains": {**outer.gain_dict(), **torque_loop.gains()}},
-        f"E4 circle on the table pressing {s.force_n:g} N; fz and fz_ref are the force on the table along base z "
-        "(pressing down is negative)",
-    )
-    return result, meta
+    return hybrid_setup(s, ps).run(ps, seed)

@@ -19,10 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.control.law import ControlLaw
 from lab.control.measurement import Measurement
 from lab.errors import SimulationDiverged
 from lab.model.valve import dac_quantise_ma
 from lab.params import N_JOINTS
+from lab.sim import tick
 from lab.sim.plant import Plant, rk4_step
 from lab.sim.sensors import Sensors
 
@@ -50,6 +52,7 @@ def reporting_progress() -> Iterator[None]:
         yield
     finally:
         _REPORT_PROGRESS.reset(token)
+
 
 #: A policy maps one tick's measurement to (currents [mA], reference values for the log, in the
 #: order of the ``ref_names`` given to :meth:`Simulator.run`).
@@ -136,6 +139,80 @@ class Simulation:
         self.pressure_warnings += plant.check_state(t + self.period, self.x)
         return [t, *m.q, *m.pa, *m.pb, *i_cmd, m.ps, *m.f_tip, *ref]
 
+    def advance(self, n_ticks: int, rows: np.ndarray, states: np.ndarray) -> None:
+        """``n_ticks`` ticks: their log rows into ``rows`` and the true states at each tick into ``states``."""
+        for k in range(n_ticks):
+            states[k] = self.x
+            row = self.step()
+            if len(row) != rows.shape[1]:
+                n_refs = rows.shape[1] - len(MEASURED_COLUMNS)
+                raise ValueError(f"policy returned {len(row) - len(MEASURED_COLUMNS)} reference values for {n_refs} names")
+            rows[k] = row
+
+
+class CompiledSimulation(Simulation):
+    """A run of a :class:`ControlLaw` whose ticks run in the compiled core (:func:`lab.sim.tick.advance`,
+    without the GIL); :meth:`step` runs the same law from Python (the same rows)."""
+
+    def __init__(
+        self, plant: Plant, sensors: Sensors, rate_hz: float, x0: list[float], law: ControlLaw, n_substeps: int | None = None
+    ) -> None:
+        if not plant.compiled:
+            raise ValueError("a plant with an effect written in Python runs on the Python tick loop (Simulation)")
+        super().__init__(plant, sensors, rate_hz, x0, law.policy(), n_substeps)
+        self.law = law
+        valves = plant.params.valves
+        self._dac = np.array([v.dac_step_ma for v in valves] + [float(v.dac_max_code) for v in valves])
+        self._out = np.zeros(tick.OUT_SIZE, np.int64)
+        self._bad = np.zeros(3)
+
+    def advance(self, n_ticks: int, rows: np.ndarray, states: np.ndarray) -> None:
+        plant, sensors, law, out = self.plant, self.sensors, self.law, self._out
+        x = np.array(self.x, dtype=float)
+        done = 0
+        while done < n_ticks:
+            sensors.refill()
+            out[:] = 0
+            out[tick.NOISE_ROW] = sensors.k
+            tick.advance(
+                n_ticks - done, self.n, self.period, self._h, self.n_substeps, x, plant.coefficients, plant.rigid_body,
+                plant.effect_kinds, plant.effect_offsets, plant.effect_params_at, plant.effect_params, plant._S,
+                sensors.encoder_step_rad, sensors.block, sensors.noise, self._dac, law.K, law.G, law.C, law.rb, law.act,
+                rows[done:n_ticks], states[done:n_ticks], out, self._bad,
+            )  # fmt: skip
+            sensors.k = int(out[tick.NOISE_ROW])
+            done += int(out[tick.DONE])
+            self.n += int(out[tick.DONE])
+            self.pressure_warnings += int(out[tick.WARNINGS])
+            status = out[tick.STATUS]
+            if status in (tick.FINISHED, tick.NEED_NOISE):
+                continue
+            t = self.t
+            if status == tick.DIVERGED:
+                self.x = x.tolist()
+                self.n += 1
+                plant.check_state(self.t, self.x)  # raises, naming the time and the state
+            self.x = x.tolist()
+            what = (
+                "outer loop returned a non-finite torque"
+                if status == tick.OUTER_BAD
+                else "controller returned a non-finite current"
+            )
+            raise SimulationDiverged(f"{what} {self._bad.tolist()} at t = {t:.4f} s; state: {plant.describe(self.x)}")
+        self.x = x.tolist()
+
+
+def start(
+    plant: Plant, sensors: Sensors, rate_hz: float, x0: list[float], control: Policy | ControlLaw, n_substeps: int | None = None
+) -> Simulation:
+    """A run of ``control``: a :class:`ControlLaw` on a compiled plant runs compiled, anything else
+    (a Python policy, a plant with a Python effect) on the Python tick loop."""
+    if isinstance(control, ControlLaw):
+        if plant.compiled:
+            return CompiledSimulation(plant, sensors, rate_hz, x0, control, n_substeps)
+        control = control.policy()
+    return Simulation(plant, sensors, rate_hz, x0, control, n_substeps)
+
 
 class Simulator:
     """Runs a plant under a policy at ``rate_hz`` with the sensor models applied."""
@@ -145,32 +222,37 @@ class Simulator:
         self.plant, self.sensors, self.rate_hz = plant, sensors, rate_hz
         self.n_substeps = n_substeps
 
-    def run(self, x0: list[float], duration_s: float, policy: Policy, ref_names: tuple[str, ...] = ()) -> SimResult:
-        """Run ``duration_s`` [s] from ``x0``; inside :func:`reporting_progress`, a run taking over
+    def run(self, x0: list[float], duration_s: float, policy: Policy | ControlLaw, ref_names: tuple[str, ...] = ()) -> SimResult:
+        """Run ``duration_s`` [s] from ``x0`` under ``policy`` (a :class:`ControlLaw` runs compiled and
+        names its references itself); inside :func:`reporting_progress`, a run taking over
         :data:`PROGRESS_AFTER_S` of wall time reports its progress on stderr."""
+        if isinstance(policy, ControlLaw):
+            ref_names = policy.ref_names
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration_s = {duration_s!r}: must be a finite positive number")
         n_ticks = int(round(duration_s * self.rate_hz))
         if n_ticks < 2:
             raise ValueError(f"duration {duration_s} s is shorter than two ticks at {self.rate_hz} Hz")
         check_run_size(n_ticks, self.rate_hz, self.n_substeps)
-        sim = Simulation(self.plant, self.sensors, self.rate_hz, x0, policy, self.n_substeps)
-        rows_meas: list[list[float]] = []
-        rows_state: list[list[float]] = []
+        sim = start(self.plant, self.sensors, self.rate_hz, x0, policy, self.n_substeps)
+        n_cols = len(MEASURED_COLUMNS) + len(ref_names)
+        rows = np.zeros((n_ticks, n_cols))
+        states = np.zeros((n_ticks, len(sim.x)))
         progress = _REPORT_PROGRESS.get()
-        start = time.monotonic()
-        next_report = start + PROGRESS_AFTER_S
+        start_s = time.monotonic()
+        next_report = start_s + PROGRESS_AFTER_S
+        chunk = 256 if not isinstance(sim, CompiledSimulation) else 4096
         gc_was_enabled = gc.isenabled()
         gc.disable()  # the loop makes no reference cycles; collections over the growing log cost ~20 %
         try:
-            for k in range(n_ticks):
-                rows_state.append(sim.x)
-                rows_meas.append(sim.step())
-                if progress and k % 256 == 0 and time.monotonic() >= next_report:
+            for k in range(0, n_ticks, chunk):
+                m = min(chunk, n_ticks - k)
+                sim.advance(m, rows[k : k + m], states[k : k + m])
+                if progress and time.monotonic() >= next_report:
                     next_report += 2.0
                     print(
                         f"simulating: t = {sim.t:.1f} of {n_ticks / self.rate_hz:g} s ({100.0 * k / n_ticks:.0f} %), "
-                        f"{time.monotonic() - start:.0f} s of wall time",
+                        f"{time.monotonic() - start_s:.0f} s of wall time",
                         file=sys.stderr,
                         flush=True,
                     )
@@ -182,12 +264,9 @@ class Simulator:
                 f"warning: a chamber pressure was more than 2 % outside [P_atm, P_s] on {sim.pressure_warnings} tick-chambers",
                 file=sys.stderr,
             )
-        data = np.array(rows_meas)
-        if data.shape[1] != len(MEASURED_COLUMNS) + len(ref_names):
-            raise ValueError(f"policy returned {data.shape[1] - len(MEASURED_COLUMNS)} reference values for {ref_names}")
         names = MEASURED_COLUMNS + tuple(ref_names)
-        columns = {name: np.ascontiguousarray(data[:, c]) for c, name in enumerate(names)}
+        columns = {name: np.ascontiguousarray(rows[:, c]) for c, name in enumerate(names)}
         if not sim.has_table:
             for name in ("fx", "fy", "fz"):
                 del columns[name]
-        return SimResult(columns, np.array(rows_state), sim.n_substeps, sim.pressure_warnings)
+        return SimResult(columns, states, sim.n_substeps, sim.pressure_warnings)
