@@ -5,10 +5,10 @@ driver), the simulated-time to wall-time ratio (best of ``--repeats``), the cost
 controller tick in µs, and the integration error of the chosen step against a fine reference
 (RK4 at 0.05 ms) on the same run: the largest chamber-pressure difference as a percentage of
 the supply pressure, and the largest joint-angle difference in degrees. Cases: E2's
-torque_sine (arm held), the arm moving (gravity-compensated PD plus torque sines through the
-nonlinear torque loop, so the joint error is not trivially zero), then the cost of a tick of
-E3's trajectory and E4's hybrid force, and how long numba takes to compile the core (cold: an
-empty cache; warm: the cache filled). Goals (issue 10): torque_sine (bench) >= 200x real time,
+torque_sine (arm held), the arm moving (E3's five-pose tour through Slotine-Li and law (17),
+repeated), then the cost of a tick of the three experiments, and how long numba takes to
+compile the core (cold: an empty cache; warm: the cache filled). Every case runs on the
+compiled tick (lab/sim/tick.py). Goals (issue 10): torque_sine (bench) >= 200x real time,
 the moving arm >= 150x, error <= 0.1 % of the supply and <= 0.01 deg.
 
     python benchmarks/bench_simulator.py [--duration 20] [--repeats 3] [--quick]
@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.control.torque import NonlinearTorque
 from lab.sim import experiments as ex
 from lab.sim import motion_experiments as mx
 
@@ -51,30 +50,9 @@ def torque_sine_case(ps: ex.PlantSettings, duration_s: float):
 
 
 def moving_arm_case(ps: ex.PlantSettings, duration_s: float):
-    """The arm free: tau_d = G(q) + PD to the start pose + 3 N m sines, through law (17)."""
-    plant = ex.make_plant(ps, ())
-    params = plant.params
-    q0 = [0.3, 0.5, -1.0]
-    g0 = plant.arm.gravity(q0)
-    area = [c.pulley_radius_m * c.area_m2 for c in params.cylinders]
-    p0 = 0.55 * ps.p_supply_pa
-    x0 = plant.initial_state(q0, [p0 + g0[j] / (2 * area[j]) for j in range(3)], [p0 - g0[j] / (2 * area[j]) for j in range(3)])
-    ctrl = NonlinearTorque(params, 40.0)
-    kp, kd = 40.0, 4.0
-    prev = {"q": None}
-
-    def policy(m):
-        q = m.q
-        qd = [0.0] * 3 if prev["q"] is None else [(a - b) * ps.rate_hz for a, b in zip(q, prev["q"])]
-        prev["q"] = q
-        g = plant.arm.gravity(q)
-        w = 2.0 * math.pi * 1.0
-        tau = [g[j] + kp * (q0[j] - q[j]) - kd * qd[j] + 3.0 * math.sin(w * m.t + j) for j in range(3)]
-        dtau = [3.0 * w * math.cos(w * m.t + j) for j in range(3)]
-        return ctrl.current_ma(m, tau, dtau), tau
-
-    sim = ex.make_simulator(plant, ps, 0)
-    return sim.run(x0, duration_s, policy, ("tau_ref1", "tau_ref2", "tau_ref3"))
+    """The arm moving: E3's five-pose tour (Slotine-Li over law (17)), repeated for the duration."""
+    result, _ = mx.run_trajectory(mx.TrajectorySettings(duration_s=duration_s, repeat=True), ps)
+    return result
 
 
 def tick_cost_us(ps: ex.PlantSettings, duration_s: float, repeats: int) -> dict[str, float]:

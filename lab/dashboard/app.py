@@ -1,18 +1,22 @@
 """The viser page: one :class:`SessionView` per browser tab over its own :class:`Engine`.
 
-One thread steps every session at wall-clock rate (times its speed) and pushes the display
-at about 30 Hz; the GUI callbacks (viser's thread) only change settings under the session's
-lock. A diverging plant resets that session with a notification; the others carry on.
+One loop steps every session at wall-clock rate (times its speed) and pushes the display;
+the sessions' ticks run on a small pool of threads (:data:`STEP_THREADS`) in the compiled
+core, which releases the GIL, so every core of the machine simulates; the GUI callbacks
+(viser's thread) only change settings under the session's lock. A diverging plant resets that
+session with a notification; the others carry on.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import threading
 import time
 import traceback
 import warnings
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 import viser
@@ -35,6 +39,8 @@ from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 
 STEP_PERIOD_S = 0.005
+#: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
+STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
 MAX_CATCH_UP_S = 0.3  #: a session that falls behind more than this skips ahead instead of racing
 FORCE_ARROW_M_PER_N = 0.001  #: 10 cm of arrow per 100 N
 FORCE_ARROW_OFFSETS_M = (-0.03, 0.03, 0.06)  #: across the view from the tip: command, sensor, estimate
@@ -605,6 +611,7 @@ class LabServer:
         self.summary_every_s = SUMMARY_EVERY_S
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
+        self._pool = ThreadPoolExecutor(max_workers=STEP_THREADS, thread_name_prefix="lab-step")
         self.thread = threading.Thread(target=self._loop, name="lab-sim", daemon=True)
         self.thread.start()
         self.teacher = Teacher(self, host, teacher_port) if teacher_port is not None else None
@@ -664,14 +671,10 @@ class LabServer:
             dt, last = now - last, now
             with self._lock:
                 sessions = dict(self.sessions)
-            for view in sessions.values():
-                if view.client.client_id not in self.sessions:
-                    continue  # its tab closed meanwhile
-                try:
-                    view.tick(dt)
-                except Exception:  # one session's failure never takes the server down
-                    traceback.print_exc()
-                if time.perf_counter() - now > 1.0 / clock.min_hz:
+            pending = {self._pool.submit(self._step, view, dt) for view in sessions.values()}
+            while pending:
+                _, pending = wait(pending, timeout=1.0 / clock.min_hz)
+                if pending:
                     self._draw(sessions, time.perf_counter(), 0.0)  # the late pages only
             self._draw(sessions, now, time.perf_counter() + STEP_PERIOD_S)
             busy = time.perf_counter() - now
@@ -679,6 +682,15 @@ class LabServer:
             if now - usage_at[0] >= self.summary_every_s:
                 usage_at = self._summary(sessions, usage_at)
             time.sleep(max(0.0, STEP_PERIOD_S - busy))
+
+    def _step(self, view: SessionView, dt: float) -> None:
+        """One session's ticks for ``dt`` of wall time (on a pool thread); its failure never takes the server down."""
+        if view.client.client_id not in self.sessions:
+            return  # its tab closed meanwhile
+        try:
+            view.tick(dt)
+        except Exception:
+            traceback.print_exc()
 
     def _draw(self, sessions: dict, now: float, until: float) -> None:
         """Render the due frames, most overdue first, until ``until`` (perf_counter); late ones always."""
@@ -722,6 +734,7 @@ class LabServer:
         for view in views:
             view.diagnose.close()
         self.thread.join(timeout=2.0)
+        self._pool.shutdown(wait=False, cancel_futures=True)
         self.server.stop()
 
 

@@ -7,9 +7,13 @@ Modes (``Settings.mode``):
 - ``hybrid_force``: the circle pressed on the table (E4), force estimated from pressures;
 - ``hold``: the arm held at pose (a) by the same hierarchy.
 
-Gains, frequency, amplitude and force apply live; the plant options (supply, realism
-switches) and the mode rebuild the simulations. ``advance(n)`` steps every simulation n ticks
-and keeps the display buffers; a diverging plant raises ``SimulationDiverged``.
+Each mode is the experiment ``simulate`` runs (:mod:`lab.sim.experiments` /
+:mod:`lab.sim.motion_experiments`: the same Setup, plant, start state and control law), with
+the settings of :meth:`Engine.experiment_settings`; a recording equals ``simulate``'s run of
+those settings and seed, sample for sample. Gains, frequency, amplitude and force apply live
+(the law's numbers change in place); the plant options (supply, realism switches) and the mode
+rebuild the simulations. ``advance(n)`` steps every simulation n ticks in the compiled core
+(without the GIL) and keeps the display buffers; a diverging plant raises ``SimulationDiverged``.
 """
 
 from __future__ import annotations
