@@ -67,6 +67,16 @@ class Channel:
         self._states = np.zeros((0, len(self.sim.x)))
 
     @property
+    def controller(self):
+        """The torque loop running now (its gains as set)."""
+        return self.setup.law.torque_loop
+
+    @property
+    def outer(self):
+        """The outer law running now (None for the torque sine)."""
+        return self.setup.law.outer
+
+    @property
     def meta(self) -> dict:
         """The sidecar of a recording: the experiment's, with the gains as they are now."""
         meta = self.setup.sidecar(self.ps)

@@ -4,6 +4,11 @@ At tick k (t_k = k T_c) the sensors read the plant, the policy returns the comma
 the 12-bit D/A quantises them, and the plant is integrated over [t_k, t_k+1] with the current
 held (ZOH). The integrator never steps across a tick. Row k of the log holds the measurements
 at t_k and the current sent from t_k on, as LOG_FORMAT.md says.
+
+A :class:`lab.control.law.ControlLaw` on a plant whose effects are all compiled runs on the
+compiled tick (:class:`CompiledSimulation`, :mod:`lab.sim.tick`); a Python policy, or a plant
+with an effect written in Python, runs on :class:`Simulation`'s Python loop over the same
+sensor, D/A and plant functions, so both give the same rows for the same seed.
 """
 
 from __future__ import annotations
