@@ -585,6 +585,14 @@ def _percent(value: float, of: float) -> str:
     return f"{100 * value / of:.0f} %" if of > 1e-6 else "– (amplitude 0)"
 
 
+def warm_core() -> float:
+    """Run a few ticks of a throwaway session so the compiled tick is compiled (or read from its
+    cache) before the first tab waits for it; the seconds it took."""
+    t0 = time.perf_counter()
+    Engine(Settings(mode="hybrid_force")).advance(2)
+    return time.perf_counter() - t0
+
+
 class LabServer:
     """The viser server, its sessions and the loop that steps them.
 
@@ -662,7 +670,12 @@ class LabServer:
         """Step every session each pass (at most STEP_PERIOD_S apart), then draw the sessions whose
         frame is due (FrameClock: staggered, slower under load); pages whose frame is late are drawn
         between the sessions' steps too, so that a long pass (more simulations than the machine
-        can run) does not stall them; a summary line every ``summary_every_s``."""
+        can run) does not stall them; a summary line every ``summary_every_s``. First the compiled
+        core is warmed (compiled or read from its cache)."""
+        try:
+            print(f"lab: compiled core ready in {warm_core():.1f} s", flush=True)
+        except Exception:  # the sessions compile it themselves then
+            traceback.print_exc()
         clock = self.clock = FrameClock()
         last = time.perf_counter()
         usage_at = (last, *process_usage())  # (wall, CPU s, RSS MB) at the last summary
