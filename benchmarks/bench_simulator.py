@@ -119,6 +119,8 @@ def main() -> None:
     print(
         f"{'case':28s} {'plant':20s} {'x real time':>11s} {'us/tick':>8s} {'RK4/tick':>8s} {'p err %Ps':>10s} {'q err deg':>10s}"
     )
+    for case in cases.values():  # compile (or load from the cache) before anything is timed
+        case(plants["bench"], 0.01)
     for cname, case in cases.items():
         for pname, ps in plants.items():
             r = measure(case, ps, duration, repeats)

@@ -9,7 +9,15 @@ import numpy as np
 
 from lab.jit import kernel
 from lab.model.arm import ArmModel
-from lab.model.rigid_body import coriolis_times, dynamics_terms, gravity_torques, matvec
+from lab.model.rigid_body import (
+    bodies,
+    body_arrays,
+    coriolis_of_bodies,
+    dynamics_terms,
+    mass_of_bodies,
+    matvec,
+    rnea,
+)
 
 
 def _three(v) -> np.ndarray:
@@ -38,10 +46,12 @@ def slotine_li(rb, q, qd, q_d, qd_d, qdd_d, lam, kd, out):
     for j in range(3):
         qt[j], qtd[j] = q[j] - q_d[j], qd[j] - qd_d[j]
         qd_r[j], qdd_r[j] = qd_d[j] - lam[j] * qt[j], qdd_d[j] - lam[j] * qtd[j]
-    mass, bias, cv, g = np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3)
-    dynamics_terms(rb, q, qd, mass, bias)
-    coriolis_times(rb, q, qd, qd_r, cv)
-    gravity_torques(rb, q, g)
+    mass, cv, g, zero = np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3)
+    rot, org, axis, com, inertia = body_arrays()
+    bodies(rb, q, rot, org, axis, com, inertia)  # once: M, C qd_r and G share the poses
+    mass_of_bodies(rb, org, axis, com, inertia, mass)
+    coriolis_of_bodies(rb, org, axis, com, inertia, qd, qd_r, cv)
+    rnea(rb, org, axis, com, inertia, zero, zero, 1.0, g)
     matvec(mass, qdd_r, out)
     for j in range(3):
         out[j] += cv[j] + g[j] - kd[j] * (qtd[j] + lam[j] * qt[j])

@@ -120,11 +120,11 @@ def bodies(rb, q, rot, org, axis, com, inertia):
 @kernel
 def rnea(rb, org, axis, com, inertia, qd, qdd, gravity_on, tau):
     """tau = M qdd + C qd + G (times ``gravity_on``), the Newton-Euler recursion in base axes."""
-    w, al, acc = np.zeros(3), np.zeros(3), np.zeros(3)
+    work = np.zeros((10 + 2 * N, 3))  # one allocation: the vectors below are its rows
+    w, al, acc, t1, t2, t3, rr, wz = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
+    fn, nn, f, n = work[8], work[9], work[10 : 10 + N], work[10 + N : 10 + 2 * N]
     for r in range(3):
         acc[r] = -gravity_on * rb[TIP + 3 + r]  # the base accelerates against gravity
-    f, n = np.zeros((N, 3)), np.zeros((N, 3))
-    t1, t2, t3, rr, wz = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     for i in range(N):
         for r in range(3):
             rr[r] = org[i, r] - (org[i - 1, r] if i > 0 else 0.0)
@@ -143,7 +143,6 @@ def rnea(rb, org, axis, com, inertia, qd, qdd, gravity_on, tau):
         matvec(inertia[i], al, t3)
         for r in range(3):
             n[i, r] = t3[r] + t1[r]
-    fn, nn = np.zeros(3), np.zeros(3)
     for i in range(N - 1, -1, -1):
         _cross(com[i], f[i], t1)
         if i < N - 1:
@@ -165,16 +164,35 @@ def body_arrays():
 
 
 @kernel
+def mass_of_bodies(rb, org, axis, com, inertia, mass):
+    """M = sum over the bodies k of m_k J_vk^T J_vk + J_wk^T I_k J_wk into ``mass``, from the poses
+    of :func:`bodies`: joint i moves body k's centre at a_i x (c_k - o_i) and turns it about a_i."""
+    v = np.zeros((N, N, 3))  # v[k, i]: the velocity of body k's centre per unit rate of joint i <= k
+    for k in range(N):
+        for i in range(k + 1):
+            d0 = org[k, 0] + com[k, 0] - org[i, 0]
+            d1 = org[k, 1] + com[k, 1] - org[i, 1]
+            d2 = org[k, 2] + com[k, 2] - org[i, 2]
+            v[k, i, 0] = axis[i, 1] * d2 - axis[i, 2] * d1
+            v[k, i, 1] = axis[i, 2] * d0 - axis[i, 0] * d2
+            v[k, i, 2] = axis[i, 0] * d1 - axis[i, 1] * d0
+    for i in range(N):
+        for j in range(i, N):
+            s = 0.0
+            for k in range(j, N):
+                s += rb[k * BLOCK + 15] * (v[k, i, 0] * v[k, j, 0] + v[k, i, 1] * v[k, j, 1] + v[k, i, 2] * v[k, j, 2])
+                ik = inertia[k]
+                for r in range(3):
+                    s += axis[i, r] * (ik[r, 0] * axis[j, 0] + ik[r, 1] * axis[j, 1] + ik[r, 2] * axis[j, 2])
+            mass[i, j] = s
+            mass[j, i] = s
+
+
+@kernel
 def dynamics_of_bodies(rb, org, axis, com, inertia, qd, mass, bias):
     """M into ``mass`` and C qd + G into ``bias`` from the poses of :func:`bodies`."""
-    zero, col, e = np.zeros(N), np.zeros(N), np.zeros(N)
-    for j in range(N):
-        e[:] = 0.0
-        e[j] = 1.0
-        rnea(rb, org, axis, com, inertia, zero, e, 0.0, col)
-        for r in range(N):
-            mass[r, j] = col[r]
-    rnea(rb, org, axis, com, inertia, qd, zero, 1.0, bias)
+    mass_of_bodies(rb, org, axis, com, inertia, mass)
+    rnea(rb, org, axis, com, inertia, qd, np.zeros(N), 1.0, bias)
 
 
 @kernel
@@ -195,6 +213,12 @@ def coriolis_times(rb, q, qd, v, out):
     """
     rot, org, axis, com, inertia = body_arrays()
     bodies(rb, q, rot, org, axis, com, inertia)
+    coriolis_of_bodies(rb, org, axis, com, inertia, qd, v, out)
+
+
+@kernel
+def coriolis_of_bodies(rb, org, axis, com, inertia, qd, v, out):
+    """:func:`coriolis_times` from the poses of :func:`bodies`."""
     zero, hp, hm, up, um = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
     for j in range(N):
         up[j], um[j] = qd[j] + v[j], qd[j] - v[j]

@@ -170,23 +170,22 @@ def motion(P, RB, S, dx):
     """q'' of the free joints from (27) with the table's force through J^T; q' = qd."""
     if P[N_FREE] == 0:
         return
-    q, qd, tau = np.zeros(3), np.zeros(3), np.zeros(3)
+    q, qd = S[S_Q : S_Q + 3], S[S_QD : S_QD + 3]
+    work, mats = np.zeros((5, 3)), np.zeros((2, 3, 3))  # few allocations: this runs 4 times an RK4 step
+    tau, bias, qdd, f, pos = work[0], work[1], work[2], work[3], work[4]
+    mass, jac = mats[0], mats[1]
     for j in range(N):
-        q[j], qd[j] = S[S_Q + j], S[S_QD + j]
         tau[j] = S[S_TAIR + j] + S[S_TEXT + j]
     rot, org, axis, com, inertia = body_arrays()
     bodies(RB, q, rot, org, axis, com, inertia)  # once: the table and the dynamics share the poses
     if P[TABLE] != 0.0:
-        f, pos, jac = np.zeros(3), np.zeros(3), np.zeros((3, 3))
         tip_of_bodies(org, axis, pos, jac)
         _table_force_of(P, pos, jac, qd, f)
         for j in range(N):
             tau[j] += jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2]
-    mass, bias = np.zeros((3, 3)), np.zeros(3)
     dynamics_of_bodies(RB, org, axis, com, inertia, qd, mass, bias)
     for j in range(N):
         tau[j] -= bias[j]
-    qdd = np.zeros(3)
     solve_free(mass, tau, P[FREE : FREE + 3], qdd)
     for j in range(N):
         if P[FREE + j]:
