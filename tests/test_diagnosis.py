@@ -23,11 +23,13 @@ from lab.diagnosis.data import load_run
 from lab.diagnosis.flows import ValveSet, plant_band
 from lab.diagnosis.model import KnownEffectError, Model, known_terms, plant_known
 from lab.diagnosis.rigid import dahl_state
-from lab.diagnosis.transforms import delayed, saturated, spool_lag
 from lab.logs import read_run, write_run
 from lab.model.valve import chamber_flows_w, plant_band_pa
 from lab.params import load_params
 from lab.sim import experiments as ex
+from lab.sim.effects.delay import delayed
+from lab.sim.effects.flow_saturation import saturated
+from lab.sim.effects.valve_dynamics import spool_lag
 
 SUBSYSTEMS = {"valve_flow", "chamber", "rigid_body", "tip_force"}
 EFFECTS = {

@@ -9,8 +9,8 @@ the file. :mod:`lab.diagnosis.command` is the command: ``add_arguments(parser)``
 
 Modules, in the order the data flows: ``data`` (reading and checks), ``flows`` (the valve
 law on arrays), ``chamber`` and ``rigid`` (each level's prediction from measured signals),
-``bundle`` (the runs together, the metric, the noise algebra), ``transforms`` and
-``candidates`` (the effects and their fits), ``significance`` (the held-out test),
+``bundle`` (the runs together, the metric, the noise algebra), ``candidates`` (the fitting
+tools; each effect's candidate is in its own file, lab/sim/effects/), ``significance`` (the held-out test),
 ``where`` (band and condition), ``core`` (``diagnose``), ``report``, ``command``.
 """
 

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lab.diagnosis import transforms
 from lab.diagnosis.chamber import ChamberBatch, ChamberLevel
 from lab.diagnosis.data import RunData
+from lab.diagnosis.flows import ValveSet, plant_band
 from lab.diagnosis.model import Model
 from lab.diagnosis.rigid import RigidLevel
 from lab.model.arm import ArmModel
@@ -146,7 +146,7 @@ class Bundle:
         c = self.chambers[n]
         air = self.params.air
         rt = air.r_gas_j_per_kg_k * air.t_supply_k
-        return transforms.supply_pressure(
+        return supply_pressure(
             c.valves,
             c.i,
             c.p_est[:, :3],
@@ -295,3 +295,34 @@ class Bundle:
             for col in np.nonzero(cols)[0]:
                 total += float(c.sigma[col] ** 2 * np.dot(w[:, col], w[:, col]))
         return total
+
+
+def supply_pressure(
+    valves: ValveSet,
+    i_ma: np.ndarray,
+    pa: np.ndarray,
+    pb: np.ndarray,
+    p_set_pa: float,
+    p_atm_pa: float,
+    conductance_kg_s_pa: np.ndarray,
+    dt: float,
+    cp_ts: float,
+    rt_s: float,
+    volume_m3: float = 1.0e-3,
+    max_flow_kg_s: float = 0.02,
+) -> np.ndarray:
+    """(n, m) supply pressure integrated along the run for each regulator conductance G
+    (MODEL.md §7.4): dPs/dt = R T_s / V_s (clip(G (P_set - Ps), 0, max) - sum of fill flows),
+    the fill flows from the valve law at the measured chamber pressures."""
+    g = np.asarray(conductance_kg_s_pa, dtype=float)
+    n = len(i_ma)
+    out = np.empty((n, len(g)))
+    ps = np.full(len(g), p_set_pa)
+    for k in range(n):
+        out[k] = ps
+        col = ps[:, None]
+        lo, hi = plant_band(p_atm_pa, col)
+        drawn = valves.fill_w(i_ma[k][None, :], pa[k][None, :], pb[k][None, :], col, lo, hi).sum(axis=1)
+        reg = np.clip(g * (p_set_pa - ps), 0.0, max_flow_kg_s)
+        ps = ps + dt * rt_s / volume_m3 * (reg - drawn / cp_ts)
+    return out

@@ -185,13 +185,12 @@ def diagnose(
 
 
 def _fit_all(bundle: Bundle, say, skip: set[str]) -> list[Candidate]:
-    makers = list(cands.CHAMBER_CANDIDATES) + (list(cands.RIGID_CANDIDATES) if bundle.has_rigid else [])
     out = []
-    for make in makers:
-        if make.__name__ in skip:
+    for effect in cands.candidates(rigid=bundle.has_rigid):
+        if effect in skip:
             continue
-        say(f"candidate {make.__name__}: fitting on {round(100 * FIT_FRACTION)} % of each run")
-        out.append(make(bundle))
+        say(f"candidate {effect}: fitting on {round(100 * FIT_FRACTION)} % of each run")
+        out.append(cands.fit(bundle, effect))
     return out
 
 
@@ -225,9 +224,8 @@ def _refit(bundle: Bundle, model: Model, term, say):
     """``term`` refitted on top of the rest of ``model`` (on the joints it holds)."""
     rest = model.without(term)
     bundle.set_model(rest)
-    make = getattr(cands, term.effect)
     say(f"refitting {term.effect} with the others held")
-    new = make(bundle).term.on(term.joints if term.joints else [])
+    new = cands.fit(bundle, term.effect).term.on(term.joints if term.joints else [])
     return rest.plus(new) if new.params else model
 
 

@@ -23,8 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
-from lab.diagnosis.model import CHAMBER_EFFECTS, WHOLE_ARM, Model, known_terms
+from lab.diagnosis.model import WHOLE_ARM, Model, known_terms
 from lab.diagnosis.significance import MIN_NOISE_FRACTION, Z_CRIT
+from lab.sim.effects import EFFECTS
 from lab.sim.mystery import smallest
 
 
@@ -98,27 +99,15 @@ def exercise(bundle: Bundle) -> dict:
 
 
 def _reason(effect: str, ex: dict, z: float, frac: float, joints: list[int] | None = None) -> str:
-    peak = ", ".join(f"{x:.2g}" for x in ex["peak_current_ma"])
-    dp = f"peak P_a - P_b {ex['peak_pressure_difference_kpa']:.0f} kPa"
+    """Why the runs could not show ``effect`` (its file's words, ``diagnosis.unseen``), and the z
+    or the share of the noise its smallest plausible size would reach."""
     moving = ex["moving_joints"]
-    motion = f"joints {moving} move at most {max(ex['peak_speed_rad_s']):.2g} rad/s"
-    held = max(ex["held_out_peak_current_ma"][j] for j in (joints or range(3)))
-    where = "those joints" if joints else "any joint"
-    limit = float(smallest()["flow_saturation"].split("=")[-1])
-    what = {
-        "flow_saturation": f"|i| never above {held:.2f} mA on the held-out data of {where} (peaks {peak} mA over whole runs)"
-        if held < limit
-        else f"|i| beyond {limit:g} mA on the held-out data of {where} only where little air flows (peak {held:.2f} mA)",
-        "valve_dynamics": f"currents too slow or too small to show a spool lag (peaks {peak} mA)",
-        "delay": f"currents too slow or too small to show a delay (peaks {peak} mA)",
-        "supply_pressure_drop": f"the valves draw at most {ex['peak_supply_flow_g_s']:.2g} g/s from the supply",
-        "heat_transfer": f"pressure swings too small or slow for wall heat exchange ({dp})",
-        "leakage": f"runs too short for a leak to show (longest {ex['longest_run_s']:.1f} s, {dp})",
-        "friction": f"{motion} with {sum(ex['velocity_reversals'])} velocity reversals"
-        if moving
-        else "no joint moves in any run",
-        "payload": motion if moving else "no joint moves in any run (the locks take the weight)",
-    }[effect]
+    words = {
+        "peaks_text": ", ".join(f"{x:.2g}" for x in ex["peak_current_ma"]),
+        "dp_text": f"peak P_a - P_b {ex['peak_pressure_difference_kpa']:.0f} kPa",
+        "motion_text": f"joints {moving} move at most {max(ex['peak_speed_rad_s']):.2g} rad/s",
+    }
+    what = EFFECTS[effect].diagnosis.unseen({**ex, **words}, joints)
     if z < Z_CRIT:
         size = f"would reach z = {z:.1f} here, below {Z_CRIT:g}"
     else:
@@ -133,11 +122,11 @@ def coverage(bundle: Bundle, skip: set[str]) -> tuple[list[dict], list[dict], di
     ex = exercise(bundle)
     table, missing = [], []
     for effect, spec in smallest().items():
-        if effect in skip:
+        if effect in skip or EFFECTS[effect].diagnosis is None:
             continue
         term = known_terms([spec], bundle.params)[0]
         model = bundle.model.plus(term)
-        if effect in CHAMBER_EFFECTS:
+        if EFFECTS[effect].diagnosis.level == "chamber":
             per = _chamber_z(bundle, model)
         elif bundle.has_rigid:
             per = _rigid_z(bundle, model)

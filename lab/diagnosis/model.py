@@ -12,9 +12,12 @@ known (``--known``, :func:`known_terms`: the baseline), and the forward selectio
 - the rigid-body level which torques to add to the inverse dynamics
   (:meth:`Model.rigid_errors`): friction and a payload.
 
-Terms of one effect compose as the physics does: delays and leaks add, saturations take the
-lowest limit, friction and payload torques add; a later spool lag, film coefficient or supply
-replaces an earlier one on the joints it names.
+What each effect does at its level is its own file's (``lab/sim/effects/``, its
+``diagnosis``: the stage it acts at and how, how terms compose, how to fit it); the model
+applies the registered effects' terms stage by stage in the plant's order. Terms of one effect
+compose as the effect says: delays and leaks add, saturations take the lowest limit, friction
+and payload torques add; a later spool lag, film coefficient or supply replaces an earlier
+one on the joints it names.
 """
 
 from __future__ import annotations
@@ -23,12 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lab.diagnosis import transforms
-from lab.model.friction import stribeck_friction
 from lab.params import RobotParams
+from lab.sim.effects import EFFECTS
 
-CHAMBER_EFFECTS = ("valve_dynamics", "delay", "flow_saturation", "heat_transfer", "leakage", "supply_pressure_drop")
-RIGID_EFFECTS = ("friction", "payload")
 #: a known-only name: the valve driver clips the command at +-current_limit_ma (below 10 mA)
 DRIVER_LIMIT = "driver_limit"
 WHOLE_ARM = -1  #: the joint key of an effect of the whole arm
@@ -80,39 +80,46 @@ class Model:
     def added(self) -> tuple[Term, ...]:
         return tuple(t for t in self.terms if not t.known)
 
-    def _per_joint(self, effect: str, key: str, default: float, combine) -> np.ndarray | None:
-        out, hit = np.full(3, default), False
+    def joint_params(self, effect: str) -> dict[str, np.ndarray]:
+        """{parameter: (3,) per joint} of the model's terms of ``effect`` (nan on joints it does
+        not act on), terms composed as the effect's ``diagnosis.combine`` says (the later
+        replaces by default); a whole-arm term's value is every joint's."""
+        rules = EFFECTS[effect].diagnosis.combine if effect in EFFECTS else {}
+        out: dict[str, np.ndarray] = {}
         for t in self.terms:
             if t.effect != effect:
                 continue
             for j, p in t.params.items():
-                if key in p:
-                    js = range(3) if j == WHOLE_ARM else [j]
-                    for jj in js:
-                        out[jj] = combine(out[jj], float(p[key]))
-                    hit = True
-        return out if hit else None
+                for key, value in p.items():
+                    if not isinstance(value, (int, float)):
+                        continue
+                    arr = out.setdefault(key, np.full(3, np.nan))
+                    for jj in range(3) if j == WHOLE_ARM else [j]:
+                        old, rule = arr[jj], rules.get(key)
+                        if np.isnan(old) or rule is None:
+                            arr[jj] = value
+                        else:
+                            arr[jj] = old + value if rule == "add" else min(old, value)
+        return out
+
+    def _present(self, stage: str) -> list:
+        """The registered effects of ``stage`` with terms in the model, in the plant's order."""
+        names = {t.effect for t in self.terms if t.params}
+        found = [c for n, c in EFFECTS.items() if n in names and c.diagnosis is not None and c.diagnosis.stage == stage]
+        return sorted(found, key=lambda c: c.order)
 
     # ------------------------------------------------------------------ chamber level
     def current(self, c) -> np.ndarray | None:
-        """(n, 3) the current the valve acts on, or None for the logged command."""
-        i, changed = c.i, False
-        delay = self._per_joint("delay", "delay_s", 0.0, lambda a, b: a + b)
-        if delay is not None and np.any(delay > 0):
-            i, changed = transforms.delayed(i, delay, c.dt), True
-        hz = self._per_joint("valve_dynamics", "bandwidth_hz", np.inf, lambda a, b: b)
-        if hz is not None and np.any(np.isfinite(hz)):
-            zeta = self._per_joint("valve_dynamics", "damping", transforms.DAMPING, lambda a, b: b)
-            zeta = np.full(3, transforms.DAMPING) if zeta is None else zeta
-            i, changed = transforms.spool_lag(i, hz, c.dt, float(c.valves.i_max[0]), zeta), True
-        top = np.full(3, np.inf)
-        for effect, key in (("flow_saturation", "i_sat_ma"), (DRIVER_LIMIT, "current_limit_ma")):
-            lim = self._per_joint(effect, key, np.inf, min)
-            if lim is not None:
-                top = np.minimum(top, lim)
-        if np.any(np.isfinite(top)):
-            i, changed = transforms.saturated(i, np.where(np.isfinite(top), top, 1e9)), True
-        return i if changed else None
+        """(n, 3) the current the valve acts on, or None for the logged command: the driver's
+        limit, then each current-stage effect on what the previous one left (the plant's order)."""
+        i = c.i
+        limit = self.joint_params(DRIVER_LIMIT).get("current_limit_ma")
+        if limit is not None:
+            top = np.where(np.isnan(limit), np.inf, limit)
+            i = np.clip(i, -top, top)
+        for cls in self._present("current"):
+            i = cls.diagnosis.apply(i, self.joint_params(cls.name), c)
+        return None if i is c.i else i
 
     def chamber_inputs(self, bundle, n: int) -> dict:
         """The simulator inputs of run ``n`` (``i_v``, ``ps``, ``u_extra``); {} for the nominal."""
@@ -122,32 +129,25 @@ class Model:
         if i_v is not None:
             out["i_v"] = i_v
         u = None
-        cross = self._per_joint("leakage", "cross_coeff_kg_s_pa", 0.0, lambda a, b: a + b)
-        atm = self._per_joint("leakage", "atm_coeff_kg_s_pa", 0.0, lambda a, b: a + b)
-        if cross is not None or atm is not None:
-            u = leak_flows(c, np.zeros(3) if cross is None else cross, np.zeros(3) if atm is None else atm)
-        film = self._per_joint("heat_transfer", "film_w_m2_k", 0.0, lambda a, b: b)
-        if film is not None and np.any(film > 0):
-            h = bundle.heat_flows(n, film)
-            u = h if u is None else u + h
+        for cls in self._present("flows"):
+            extra = cls.diagnosis.apply(bundle, n, self.joint_params(cls.name))
+            if extra is not None:
+                u = extra if u is None else u + extra
         if u is not None:
             out["u_extra"] = u
-        supply = [t for t in self.terms if t.effect == "supply_pressure_drop" and t.params]
-        if supply:
-            p = supply[-1].params[WHOLE_ARM]
-            out["ps"] = bundle.supply_path(n, p)
+        for cls in self._present("supply"):  # a later supply replaces an earlier one
+            p = [t for t in self.terms if t.effect == cls.name and t.params][-1].params[WHOLE_ARM]
+            out["ps"] = cls.diagnosis.apply(bundle, n, p)
         return out
 
     # ------------------------------------------------------------------ rigid level
     def rigid_torques(self, g) -> np.ndarray:
-        """(n, 3) torque the model's friction and payload add to the inverse dynamics [N m]."""
+        """(n, 3) torque the model's rigid-body effects (friction, payload) add to the inverse dynamics [N m]."""
         out = np.zeros((g.run.n, 3))
         for t in self.terms:
-            if t.effect == "payload" and WHOLE_ARM in t.params:
-                out += float(t.params[WHOLE_ARM]["mass_kg"]) * g.payload
-            elif t.effect == "friction":
-                for j, p in t.params.items():
-                    out[:, j] += friction_torque(g, j, p)
+            d = EFFECTS[t.effect].diagnosis if t.effect in EFFECTS else None
+            if d is not None and d.stage == "torques" and t.params:
+                out += d.apply(g, t.params)
         return out
 
     def rigid_errors(self, bundle) -> list[np.ndarray]:
@@ -166,38 +166,6 @@ class Model:
         ]
 
 
-def leak_flows(c, cross, atm) -> np.ndarray:
-    """(n, 6) linear leak enthalpy flows [W] for per-joint coefficients (3,) [kg/(s Pa)]:
-    cross-piston C_LP (P_a - P_b) and seal C_LC (P - P_atm)."""
-    pa, pb = c.p_est[:, :3], c.p_est[:, 3:]
-    m_cross = cross * (pa - pb)
-    ua = -m_cross - atm * (pa - c.p_atm)
-    ub = m_cross - atm * (pb - c.p_atm)
-    return c.cp_ts * np.hstack([ua, ub])
-
-
-def friction_torque(g, j: int, p: dict) -> np.ndarray:
-    """(n,) friction torque of joint index ``j`` under the law of ``p`` along the measured speed."""
-    qd = g.qd[:, j]
-    law = p.get("law")
-    if law == "stribeck":
-        return stribeck_friction(
-            qd,
-            p["coulomb_nm"],
-            p["static_nm"],
-            p["stribeck_rad_s"],
-            p["viscous_nm_s"],
-            p["smoothing_rad_s"],
-            p["load_coeff"],
-            g.tau[:, j],
-        )
-    if law == "dahl":
-        shape = g.dahl(j, 1.0 / p["presliding_rad"])
-    else:
-        shape = np.tanh(qd / p["smoothing_rad_s"])
-    return p["coulomb_nm"] * shape + p["viscous_nm_s"] * qd
-
-
 def params_json(term: Term) -> dict:
     """A term's parameters as diagnosis.json gives them: flat for one joint or the whole arm,
     ``{name: {joint: value}}`` for several."""
@@ -211,53 +179,16 @@ def params_json(term: Term) -> dict:
 
 
 def _effect_term(eff, spec: str) -> Term:
-    """The term of a plant effect object (lab.sim.effects) with its exact parameters."""
-    name = eff.name
-    js = [j - 1 for j in getattr(eff, "joints", ())]
-    if name == "friction":
-        params = {
-            j: {
-                "law": "stribeck",
-                "coulomb_nm": eff.coulomb_nm[j],
-                "static_nm": eff.static_nm[j],
-                "stribeck_rad_s": eff.stribeck_rad_s[j],
-                "viscous_nm_s": eff.viscous_nm_s[j],
-                "smoothing_rad_s": eff.smoothing_rad_s,
-                "load_coeff": eff.load_coeff[j],
-            }
-            for j in js
-        }
-    elif name == "valve_dynamics":
-        params = {j: {"bandwidth_hz": eff.natural_hz, "damping": eff.damping} for j in js}
-    elif name == "delay":
-        params = {j: {"delay_s": eff.delay_s} for j in js}
-    elif name == "flow_saturation":
-        params = {j: {"i_sat_ma": eff.i_sat_ma[j]} for j in js}
-    elif name == "leakage":
-        if eff.law != "linear":
-            raise KnownEffectError(f"--known {spec}: only the linear leak law can be a known effect, got law={eff.law}")
-        params = {j: {"cross_coeff_kg_s_pa": eff.cross_coeff[j], "atm_coeff_kg_s_pa": eff.atm_coeff[j]} for j in js}
-    elif name == "heat_transfer":
-        if eff.wall_temperature_k is not None:
-            raise KnownEffectError(f"--known {spec}: a known heat transfer takes walls at the supply temperature")
-        film = eff.film_w_m2_k if isinstance(eff.film_w_m2_k, tuple) else (eff.film_w_m2_k,) * 3
-        params = {j: {"film_w_m2_k": float(film[j])} for j in js}
-    elif name == "supply_pressure_drop":
-        if eff.p_set_pa is not None:
-            raise KnownEffectError(f"--known {spec}: a known supply drop regulates to the run's supply_pressure_pa")
-        params = {
-            WHOLE_ARM: {
-                "source": "known supply volume",
-                "volume_m3": eff.volume_m3,
-                "conductance_kg_s_pa": eff.conductance_kg_s_pa,
-                "max_flow_kg_s": eff.max_flow_kg_s,
-            }
-        }
-    elif name == "payload":
-        params = {WHOLE_ARM: {"mass_kg": eff.mass_kg}}
-    else:  # pragma: no cover - every DIAGNOSIS.md effect is handled above
-        raise KnownEffectError(f"--known {spec}: {name} cannot be a known effect")
-    return Term(name, params, known=True, spec=spec)
+    """The term of a plant effect object (lab.sim.effects) with its exact parameters (its
+    file's ``diagnosis.known``)."""
+    d = type(eff).diagnosis
+    if d is None:
+        raise KnownEffectError(f"--known {spec}: {eff.name} cannot be a known effect")
+    try:
+        params = d.known(eff, spec)
+    except ValueError as e:
+        raise KnownEffectError(str(e)) from None
+    return Term(eff.name, params, known=True, spec=spec)
 
 
 def known_terms(specs, params: RobotParams) -> list[Term]:

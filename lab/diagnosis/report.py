@@ -23,6 +23,7 @@ from lab.diagnosis.chamber import RATE_WINDOW_S
 from lab.diagnosis.data import savgol
 from lab.diagnosis.significance import MIN_JOINT_SHRINK, MIN_NOISE_FRACTION, MIN_SHRINK, Z_CRIT
 from lab.report_files import figures_html, png_bytes, write_texts_atomic
+from lab.sim.effects import EFFECTS
 
 
 def _png(fig) -> bytes:
@@ -94,36 +95,30 @@ def _one_step(bundle: Bundle, cand: Candidate | None, joints: list[int], level: 
                 continue
             before = np.nan_to_num(bundle.base_rigid[n][:, js])
             after = np.nan_to_num(cand.rigid_errors[n][:, js]) if cand is not None else before
-            reg = g.qd[:, js] if cand is None or cand.effect == "friction" else g.payload[:, js]
+            d = _diagnosis(cand, "rigid")
+            reg = d.regressor(g, js) if d is not None else g.qd[:, js]
             out.append((before, after, np.zeros_like(before), 1.0 / g.run.dt, reg))
     return out
 
 
+def _diagnosis(cand: Candidate | None, level: str):
+    """The candidate's effect's ``diagnosis`` if it is of ``level`` and has a signature regressor."""
+    d = EFFECTS[cand.effect].diagnosis if cand is not None else None
+    return d if d is not None and d.level == level and d.regressor is not None else None
+
+
 def _chamber_regressor(c, cand: Candidate | None, cols: np.ndarray) -> np.ndarray:
-    """The quantity the chamber effect depends on, per chamber column."""
-    effect = cand.effect if cand is not None else ""
-    i6 = np.hstack([c.i, c.i])[:, cols]
-    if effect == "flow_saturation":
-        return np.abs(i6)
-    if effect == "leakage":
-        dp = c.p_est[:, :3] - c.p_est[:, 3:]
-        return np.hstack([dp, dp])[:, cols]
-    if effect == "supply_pressure_drop":
-        ps = c.ps_meas if c.ps_meas is not None else np.full(c.n, c.ps_nom)
-        return np.repeat((c.ps_nom - ps)[:, None], int(cols.sum()), axis=1)
-    if effect == "heat_transfer":
-        return (c.p_est - c.p_est.mean(axis=0))[:, cols]
-    return savgol(i6, 0.02, c.dt, deriv=1)  # valve dynamics, delay: the rate of change of current
+    """The quantity the chamber effect depends on, per chamber column (its file's
+    ``diagnosis.regressor``; by default the rate of change of current: valve dynamics, delay)."""
+    d = _diagnosis(cand, "chamber")
+    if d is not None:
+        return d.regressor(c, cols)
+    return savgol(np.hstack([c.i, c.i])[:, cols], 0.02, c.dt, deriv=1)
 
 
-REGRESSOR_LABEL = {
-    "flow_saturation": "|i| [mA]",
-    "leakage": "P_a - P_b [Pa]",
-    "supply_pressure_drop": "supply drop [Pa]",
-    "heat_transfer": "P - mean P [Pa]",
-    "friction": "joint speed [rad/s]",
-    "payload": "torque of 1 kg at the tip [N m]",
-}
+def _regressor_label(effect: str) -> str:
+    d = EFFECTS[effect].diagnosis if effect in EFFECTS else None
+    return d.regressor_label if d is not None and d.regressor_label else "rate of change of current [mA/s]"
 
 
 def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
@@ -213,7 +208,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
             means = np.array([y[ok][idx == b].mean() if np.any(idx == b) else np.nan for b in range(len(edges) - 1)])
             ax.plot(0.5 * (edges[1:] + edges[:-1]), means, "o-", ms=3, color=col, label=label)
         ax.axhline(0.0, color="k", lw=0.6)
-        ax.set_xlabel(REGRESSOR_LABEL.get(name, "rate of change of current [mA/s]"), fontsize=8)
+        ax.set_xlabel(_regressor_label(name), fontsize=8)
         ax.set_ylabel("mean one-step residual", fontsize=8)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)

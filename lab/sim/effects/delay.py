@@ -9,7 +9,7 @@ import numpy as np
 
 from lab.jit import kernel
 from lab.params import RobotParams
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, register
+from lab.sim.effects.base import CompiledEffect, Diagnosis, check_joints, joint_mask, register
 from lab.sim.signals import CURRENT, S_IV, S_T
 
 #: changes of the command the history holds: at the fastest tick (2 kHz) 2 s of them, twice
@@ -60,6 +60,42 @@ def delay_hook(hook, x, off, EP, po, P, S, dx):
             S[S_IV + j] = EP[values + 3 * k + j] if found else 0.0
 
 
+# --- the diagnosis's candidate: the logged command delayed, searched per joint
+DELAY_GRID_S = (0.0005, 0.001, 0.0015, 0.0025, 0.004, 0.006, 0.009, 0.014, 0.02, 0.03)
+
+
+def delayed(i_ma: np.ndarray, delay_s, dt: float) -> np.ndarray:
+    """(n, 3) row averages of the command delayed by ``delay_s`` per joint (zero before the start)."""
+    n = len(i_ma)
+    out = np.empty_like(i_ma)
+    for j in range(i_ma.shape[1]):
+        d = float(np.broadcast_to(delay_s, (i_ma.shape[1],))[j]) / dt
+        whole = int(np.floor(d))
+        frac = d - whole
+        x = np.concatenate([np.zeros(whole + 1), i_ma[:, j]])  # x[m + whole + 1] = i[m]
+        k = np.arange(n)
+        cur = x[k + 1]  # i[k - whole]
+        prev = x[k]  # i[k - whole - 1]
+        out[:, j] = frac * prev + (1.0 - frac) * cur
+    return out
+
+
+def _delayed(i: np.ndarray, params: dict, c) -> np.ndarray:
+    d = np.nan_to_num(params["delay_s"])
+    return delayed(i, d, c.dt) if np.any(d > 0) else i
+
+
+DIAGNOSIS = Diagnosis(
+    level="chamber",
+    stage="current",
+    fit=lambda tools, bundle: tools.searched(bundle, "delay", "delay_s", DELAY_GRID_S),
+    apply=_delayed,
+    known=lambda eff, spec: {j - 1: {"delay_s": eff.delay_s} for j in eff.joints},
+    unseen=lambda ex, joints: f"currents too slow or too small to show a delay (peaks {ex['peaks_text']} mA)",
+    combine={"delay_s": "add"},
+)
+
+
 @register
 @dataclass(frozen=True)
 class Delay(CompiledEffect):
@@ -80,6 +116,7 @@ class Delay(CompiledEffect):
     order = 10
     hooks = ("current",)
     compiled_hook = staticmethod(delay_hook)
+    diagnosis = DIAGNOSIS
 
     @staticmethod
     def draw(rng, joint: int) -> str:

@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import nnls
 
 from lab.jit import kernel
 from lab.model.friction import stribeck_friction
 from lab.params import RobotParams
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint, register
+from lab.sim.effects.base import CompiledEffect, Diagnosis, check_joints, joint_mask, per_joint, register
 from lab.sim.signals import S_QD, S_TAIR, S_TEXT, TORQUES
 
 __all__ = ["Friction", "stribeck_friction"]
@@ -31,6 +32,90 @@ def friction_hook(hook, x, off, EP, po, P, S, dx):
 def _draw_coulomb(coulomb_nm: float, joint: int) -> str:
     """Seal friction with MODEL.md §7.1's breakaway about 1.7 x Coulomb."""
     return f"friction:joints={joint},coulomb_nm={coulomb_nm:.3f},static_nm={1.7 * coulomb_nm:.3f}"
+
+
+# --- the diagnosis's candidate (rigid-body level): tau_C s + b qd per joint by non-negative
+# least squares, s a smoothed Coulomb law tanh(qd/eps) or the Dahl state of the diagnosis (a
+# LuGre-like presliding spring), the law and its one shape parameter picked from short lists
+FRICTION_SMOOTHING_RAD_S = (0.003, 0.01, 0.03, 0.1)  #: Coulomb law tanh(qd / eps)
+FRICTION_KAPPA_PER_RAD = (20.0, 60.0, 200.0, 600.0)  #: Dahl law, 1 / presliding travel
+
+
+def _shapes(g, j: int) -> list[tuple[dict, np.ndarray]]:
+    """The unit friction laws tried on joint index ``j``: (description, (n,) shape) pairs."""
+    qd = g.qd[:, j]
+    out = [({"law": "coulomb", "smoothing_rad_s": eps}, np.tanh(qd / eps)) for eps in FRICTION_SMOOTHING_RAD_S]
+    out += [({"law": "dahl", "presliding_rad": 1.0 / kappa}, g.dahl(j, kappa)) for kappa in FRICTION_KAPPA_PER_RAD]
+    return out
+
+
+def _fit(tools, bundle):
+    params: dict[int, dict] = {}
+    for j in range(3):
+        users = [(n, g) for n, g in enumerate(bundle.rigids) if g.usable and j in g.free]
+        if not users:
+            continue
+        shapes = {n: _shapes(g, j) for n, g in users}
+        best = None
+        for m in range(len(shapes[users[0][0]])):
+            x = np.vstack([np.column_stack([shapes[n][m][1][g.fit], g.qd[g.fit, j]]) for n, g in users])
+            y = np.concatenate([bundle.base_rigid[n][g.fit, j] for n, g in users])
+            scale = np.maximum(np.sqrt(np.mean(x**2, axis=0)), 1e-12)
+            sol, res = nnls(x / scale, y)
+            if best is None or res < best[0]:
+                best = (res, m, sol / scale)
+        if not best[2].any():
+            continue
+        _, m, (tc, b) = best
+        params[j] = {"coulomb_nm": float(tc), "viscous_nm_s": float(b), **shapes[users[0][0]][m][0]}
+    return tools.rigid_candidate(bundle, tools.Term("friction", params), per_joint=True)
+
+
+def friction_torque(g, j: int, p: dict) -> np.ndarray:
+    """(n,) friction torque of joint index ``j`` under the law of ``p`` along the measured speed."""
+    qd = g.qd[:, j]
+    law = p.get("law")
+    if law == "stribeck":
+        keys = ("coulomb_nm", "static_nm", "stribeck_rad_s", "viscous_nm_s", "smoothing_rad_s", "load_coeff")
+        return stribeck_friction(qd, *(p[k] for k in keys), g.tau[:, j])
+    if law == "dahl":
+        shape = g.dahl(j, 1.0 / p["presliding_rad"])
+    else:
+        shape = np.tanh(qd / p["smoothing_rad_s"])
+    return p["coulomb_nm"] * shape + p["viscous_nm_s"] * qd
+
+
+def _torques(g, params: dict) -> np.ndarray:
+    out = np.zeros((g.run.n, 3))
+    for j, p in params.items():
+        out[:, j] += friction_torque(g, j, p)
+    return out
+
+
+def _known(eff: Friction, spec: str) -> dict:
+    keys = ("coulomb_nm", "static_nm", "stribeck_rad_s", "viscous_nm_s", "load_coeff")
+    return {
+        j - 1: {"law": "stribeck", **{k: getattr(eff, k)[j - 1] for k in keys}, "smoothing_rad_s": eff.smoothing_rad_s}
+        for j in eff.joints
+    }
+
+
+def _unseen(ex: dict, joints) -> str:
+    if not ex["moving_joints"]:
+        return "no joint moves in any run"
+    return f"{ex['motion_text']} with {sum(ex['velocity_reversals'])} velocity reversals"
+
+
+DIAGNOSIS = Diagnosis(
+    level="rigid",
+    stage="torques",
+    fit=_fit,
+    apply=_torques,
+    known=_known,
+    unseen=_unseen,
+    regressor=lambda g, js: g.qd[:, js],
+    regressor_label="joint speed [rad/s]",
+)
 
 
 @register
@@ -57,6 +142,7 @@ class Friction(CompiledEffect):
     smallest = "friction:coulomb_nm=1.3+1.3+0.6,static_nm=1.3+1.3+0.6,viscous_nm_s=0"
     hooks = ("torques",)
     compiled_hook = staticmethod(friction_hook)
+    diagnosis = DIAGNOSIS
 
     @staticmethod
     def draw(rng, joint: int) -> str:

@@ -18,7 +18,7 @@ from lab.jit import kernel
 from lab.model.actuator import JOINT
 from lab.model.chamber import C_A, C_BORE
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, per_joint, register
+from lab.sim.effects.base import CompiledEffect, Diagnosis, check_joints, joint_mask, per_joint, register
 from lab.sim.signals import FLOWS, S_PA, S_PB, S_UA, S_UB, S_VA, S_VB
 
 
@@ -42,6 +42,46 @@ def heat_hook(hook, x, off, EP, po, P, S, dx):
                 S[su + j] = u * scale + EP[po + 3 + j] * wetted * (tw - temp)
 
 
+# --- the diagnosis's candidate: a film coefficient per joint, the air temperature integrated
+# along the run from the measured pressures (MODEL.md §2.2(b)), searched on a grid
+FILM_GRID = (2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0, 250.0)
+
+
+def _fit(tools, bundle):
+    # the grid's temperatures in one pass per run (every film at once), into the bundle's cache
+    for n, c in enumerate(bundle.chambers):
+        u = bundle.valve_flows(n)
+        temps = c.temperatures(np.asarray(FILM_GRID), u)
+        for k, h in enumerate(FILM_GRID):
+            key = (n, (float(h),) * 3)
+            if key not in bundle._heat:
+                bundle._heat[key] = tools.heat_extra(c, u, np.full(6, h), temps[:, :, k])
+    return tools.searched(bundle, "heat_transfer", "film_w_m2_k", FILM_GRID)
+
+
+def _flows(bundle, n: int, params: dict):
+    film = np.nan_to_num(params["film_w_m2_k"])
+    return bundle.heat_flows(n, film) if np.any(film > 0) else None
+
+
+def _known(eff: HeatTransfer, spec: str) -> dict:
+    if eff.wall_temperature_k is not None:
+        raise ValueError(f"--known {spec}: a known heat transfer takes walls at the supply temperature")
+    return {j - 1: {"film_w_m2_k": float(eff.film_w_m2_k[j - 1])} for j in eff.joints}  # type: ignore[index]
+
+
+DIAGNOSIS = Diagnosis(
+    level="chamber",
+    stage="flows",
+    fit=_fit,
+    apply=_flows,
+    known=_known,
+    unseen=lambda ex, joints: f"pressure swings too small or slow for wall heat exchange ({ex['dp_text']})",
+    regressor=lambda c, cols: (c.p_est - c.p_est.mean(axis=0))[:, cols],
+    regressor_label="P - mean P [Pa]",
+)
+
+
 @register
 @dataclass(frozen=True)
 class HeatTransfer(CompiledEffect):
@@ -56,6 +96,7 @@ class HeatTransfer(CompiledEffect):
     order = 90  # last among the flows: it turns the total flow into mass flows
     hooks = ("flows",)
     compiled_hook = staticmethod(heat_hook)
+    diagnosis = DIAGNOSIS
 
     @staticmethod
     def draw(rng, joint: int) -> str:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+from scipy.signal import cont2discrete, lfilter
 
 from lab.jit import kernel
 from lab.params import N_JOINTS, RobotParams
-from lab.sim.effects.base import CompiledEffect, check_joints, joint_mask, register
+from lab.sim.effects.base import CompiledEffect, Diagnosis, check_joints, joint_mask, register
 from lab.sim.signals import CURRENT, S_IV
 
 
@@ -27,6 +29,58 @@ def spool_hook(hook, x, off, EP, po, P, S, dx):
             dx[off + 2 * j] = div
             dx[off + 2 * j + 1] = w2 * (S[S_IV + j] - iv) - two_zw * div
             S[S_IV + j] = top if iv > top else (-top if iv < -top else iv)
+
+
+# --- the diagnosis's candidate: a second-order lag of the logged command, searched per joint
+VALVE_GRID_HZ = (6.0, 10.0, 15.0, 22.0, 33.0, 50.0, 75.0, 110.0, 170.0, 260.0)
+DAMPING = 0.707  #: spool damping of the candidate (MODEL.md §4.5)
+
+
+@lru_cache(maxsize=256)
+def _spool_filter(natural_hz: float, dt: float, damping: float = DAMPING) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of the second-order lag sampled with a held input (exact)."""
+    w = 2.0 * np.pi * natural_hz
+    num, den, _ = cont2discrete(([w * w], [1.0, 2.0 * damping * w, w * w]), dt, method="zoh")
+    return np.ravel(num), np.asarray(den)
+
+
+def spool_lag(i_ma: np.ndarray, natural_hz, dt: float, i_max_ma: float = 10.0, damping=DAMPING) -> np.ndarray:
+    """(n, 3) spool current of a second-order lag (natural frequency ``natural_hz`` and
+    ``damping`` per joint; at 0.707, -3 dB and 90 degrees at the natural frequency), driven by
+    the held command from rest, clipped to +-``i_max_ma``, averaged over each row (the
+    diagnosis's H-step simulator holds one value per row). ``inf`` passes the command."""
+    out = np.empty_like(i_ma)
+    zeta = np.broadcast_to(np.asarray(damping, dtype=float), (i_ma.shape[1],))
+    for j in range(i_ma.shape[1]):
+        f = float(np.broadcast_to(natural_hz, (i_ma.shape[1],))[j])
+        if not np.isfinite(f):
+            out[:, j] = i_ma[:, j]
+            continue
+        num, den = _spool_filter(f, float(dt), float(zeta[j]))
+        y = lfilter(num, den, np.append(i_ma[:, j], i_ma[-1, j]))  # y[k]: spool at t_k (rows < k held; rest at t_0)
+        y, nxt = y[:-1], y[1:]  # at t_k and t_k+1
+        out[:, j] = np.clip(0.5 * (y + nxt), -i_max_ma, i_max_ma)
+    return out
+
+
+def _lagged(i: np.ndarray, params: dict, c) -> np.ndarray:
+    hz, damping = params["bandwidth_hz"], params.get("damping")
+    zeta = DAMPING if damping is None else np.where(np.isnan(damping), DAMPING, damping)
+    return spool_lag(i, np.where(np.isnan(hz), np.inf, hz), c.dt, float(c.valves.i_max[0]), zeta)
+
+
+def _known(eff: ValveDynamics, spec: str) -> dict:
+    return {j - 1: {"bandwidth_hz": eff.natural_hz, "damping": eff.damping} for j in eff.joints}
+
+
+DIAGNOSIS = Diagnosis(
+    level="chamber",
+    stage="current",
+    fit=lambda tools, bundle: tools.searched(bundle, "valve_dynamics", "bandwidth_hz", VALVE_GRID_HZ),
+    apply=_lagged,
+    known=_known,
+    unseen=lambda ex, joints: f"currents too slow or too small to show a spool lag (peaks {ex['peaks_text']} mA)",
+)
 
 
 @register
@@ -53,6 +107,7 @@ class ValveDynamics(CompiledEffect):
     order = 20
     hooks = ("current",)
     compiled_hook = staticmethod(spool_hook)
+    diagnosis = DIAGNOSIS
 
     @staticmethod
     def draw(rng, joint: int) -> str:
