@@ -99,6 +99,38 @@ def test_current_transforms():
     assert np.all(np.abs(saturated(i * 2, [3.0, 20.0, 1.0])) <= [3.0, 20.0, 1.0])
 
 
+def test_model_current_composes_as_the_plant_does():
+    """The valve's current in the model: the driver's limit first, then the current-stage
+    effects in the plant's order; two delays add, two spool lags cascade (a hidden lag on top of
+    a known spool), two saturations take the lower limit."""
+    from types import SimpleNamespace
+
+    from lab.diagnosis.model import DRIVER_LIMIT, Term
+
+    dt = 0.002
+    i = np.zeros((300, 3))
+    i[10:] = 8.0
+    c = SimpleNamespace(i=i, dt=dt, valves=SimpleNamespace(i_max=np.full(3, 10.0)))
+
+    def term(effect, key, value, known=False):
+        return Term(effect, {j: {key: value} for j in range(3)}, known=known)
+
+    model = Model(
+        (
+            term("flow_saturation", "i_sat_ma", 6.0),
+            term("valve_dynamics", "bandwidth_hz", 40.0, known=True),
+            term("delay", "delay_s", 0.004),
+            term(DRIVER_LIMIT, "current_limit_ma", 7.0, known=True),
+            term("valve_dynamics", "bandwidth_hz", 15.0),
+            term("delay", "delay_s", 0.002),
+            term("flow_saturation", "i_sat_ma", 5.0),
+        )
+    )
+    expected = saturated(spool_lag(spool_lag(delayed(np.clip(i, -7, 7), np.full(3, 0.006), dt), 40.0, dt), 15.0, dt), 5.0)
+    np.testing.assert_allclose(model.current(c), expected, rtol=0, atol=1e-12)
+    assert Model().current(c) is None
+
+
 def test_dahl_state_tends_to_the_sign_of_the_speed():
     qd = np.concatenate([np.full(200, 0.5), np.full(200, -0.5)])
     s = dahl_state(qd, np.array([20.0, 2000.0]), 0.002)

@@ -134,3 +134,59 @@ def test_two_spool_lags_compose():
     # the valve acts on the second spool's position (what the flows see)
     plant.derivative(ts[-1], x, [4.0, -2.0, 0.0])
     assert plant._S[kernel.S_IV] == pytest.approx(x[18])
+
+
+# ------------------------------------------------------------------ an effect is one file
+
+
+@pytest.fixture
+def toy_effect():
+    """tests/fixtures/valve_bias.py imported (it registers itself), then removed again."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).parent / "fixtures" / "valve_bias.py"
+    spec = importlib.util.spec_from_file_location("valve_bias_fixture", path)
+    module = importlib.util.module_from_spec(spec)
+    before = dict(EFFECTS)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    yield module
+    EFFECTS.clear()
+    EFFECTS.update(before)
+    del sys.modules[spec.name]
+
+
+def test_a_toy_effect_in_one_file_is_simulated_drawn_and_diagnosed(toy_effect, tmp_path):
+    from lab.diagnosis import diagnose
+    from lab.diagnosis.candidates import candidates
+    from lab.logs import write_run
+    from lab.sim import experiments as ex
+    from lab.sim.effects import parse_effect
+    from lab.sim.mystery import draw_mystery, mystery_effects, smallest
+
+    # simulated: through --effect's parser, in the plant (its compiled hook, from the staged path)
+    bias = parse_effect("valve_bias:joints=1,bias_ma=0.3", PARAMS)
+    plant, plain = _plant(bias), _plant()
+    assert kernel.kind_of(bias) == kernel.PYTHON and not plant.compiled
+    x = plant.initial_state(mid_stroke_q(PARAMS), [3e5] * 3, [5e5] * 3)
+    got = plant.derivative(0.0, x, [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(got[6:12], plain.derivative(0.0, x, [0.3, 1.0, 0.0])[6:12], rtol=1e-12)
+    assert got[6] > 0.0 and plain.derivative(0.0, x, [0.0, 1.0, 0.0])[6] == 0.0
+
+    # drawn by the mystery plant (registered with a draw) and examined by the coverage
+    assert "valve_bias" in mystery_effects() and smallest()["valve_bias"] == "valve_bias:bias_ma=0.2"
+    drawn = next(m for m in (draw_mystery(s) for s in range(200)) if m.effect == "valve_bias")
+    assert parse_effect(drawn.spec, PARAMS).bias_ma[drawn.joint - 1] >= 0.2
+
+    # offered as a candidate, fitted and named by the diagnosis of runs with it hidden
+    assert "valve_bias" in candidates()
+    sine = ex.TorqueSineSettings(frequency_hz=2.0, offset_nm=5.0, duration_s=3.0)
+    ps = ex.PlantSettings(effects=("valve_bias:joints=2,bias_ma=0.4",))
+    result, meta = ex.run_torque_sine(sine, ps, seed=7)
+    write_run(tmp_path / "run.csv", result.columns, meta)
+    doc = diagnose([tmp_path / "run.csv"])
+    cand = next(c for c in doc["candidates"] if c["effect"] == "valve_bias")
+    assert doc["verdict"]["effect"] == "valve_bias" and doc["verdict"]["joints"] == [2], doc["verdict"]
+    assert cand["params"]["bias_ma"] == pytest.approx(0.4, abs=0.1)

@@ -16,8 +16,8 @@ What each effect does at its level is its own file's (``lab/sim/effects/``, its
 ``diagnosis``: the stage it acts at and how, how terms compose, how to fit it); the model
 applies the registered effects' terms stage by stage in the plant's order. Terms of one effect
 compose as the effect says: delays and leaks add, saturations take the lowest limit, friction
-and payload torques add; a later spool lag, film coefficient or supply replaces an earlier
-one on the joints it names.
+and payload torques add, a spool lag follows an earlier one (a cascade, as in the plant); a
+later film coefficient or supply replaces an earlier one on the joints it names.
 """
 
 from __future__ import annotations
@@ -80,13 +80,13 @@ class Model:
     def added(self) -> tuple[Term, ...]:
         return tuple(t for t in self.terms if not t.known)
 
-    def joint_params(self, effect: str) -> dict[str, np.ndarray]:
-        """{parameter: (3,) per joint} of the model's terms of ``effect`` (nan on joints it does
-        not act on), terms composed as the effect's ``diagnosis.combine`` says (the later
-        replaces by default); a whole-arm term's value is every joint's."""
+    def joint_params(self, effect: str, terms: tuple[Term, ...] | None = None) -> dict[str, np.ndarray]:
+        """{parameter: (3,) per joint} of the model's terms of ``effect`` (or of ``terms``; nan
+        on joints it does not act on), composed as the effect's ``diagnosis.combine`` says (the
+        later replaces by default); a whole-arm term's value is every joint's."""
         rules = EFFECTS[effect].diagnosis.combine if effect in EFFECTS else {}
         out: dict[str, np.ndarray] = {}
-        for t in self.terms:
+        for t in self.terms if terms is None else terms:
             if t.effect != effect:
                 continue
             for j, p in t.params.items():
@@ -118,7 +118,10 @@ class Model:
             top = np.where(np.isnan(limit), np.inf, limit)
             i = np.clip(i, -top, top)
         for cls in self._present("current"):
-            i = cls.diagnosis.apply(i, self.joint_params(cls.name), c)
+            terms = [t for t in self.terms if t.effect == cls.name and t.params]
+            # a cascading effect's terms act one after the other (a lag on top of a known spool)
+            for group in [(t,) for t in terms] if cls.diagnosis.cascade else [tuple(terms)]:
+                i = cls.diagnosis.apply(i, self.joint_params(cls.name, group), c)
         return None if i is c.i else i
 
     def chamber_inputs(self, bundle, n: int) -> dict:

@@ -304,6 +304,11 @@ def _coverage_figure(plt, result: dict) -> tuple[str, bytes]:
     return cap, png
 
 
+def _description(effect: str) -> str:
+    """The effect's own words (its file's ``description``)."""
+    return EFFECTS[effect].description if effect in EFFECTS else ""
+
+
 def _fmt(x) -> str:
     if x is None:
         return "–"
@@ -320,7 +325,8 @@ def report_html(result: dict, details: dict) -> str:
     where = result["where"]
     gap = result["gap"]
     cands = "".join(
-        f"<tr><td>{e(c['effect'])}</td><td>{e(str(c['joints']))}</td><td>{_fmt(c['params'])}</td>"
+        f"<tr><td title=\"{e(_description(c['effect']))}\">{e(c['effect'])}</td><td>{e(str(c['joints']))}</td>"
+        f"<td>{_fmt(c['params'])}</td>"
         f"<td>{_fmt(c['gap_before'])}</td><td>{_fmt(c['gap_after'])}</td><td>{_fmt(c['shrink'])}</td>"
         f"<td>{'yes' if c['significant'] else 'no'}</td><td>{_fmt(c['z'])}</td></tr>"
         for c in result["candidates"]

@@ -8,7 +8,9 @@ which is the mystery plant's). ``make_effect(name, params, **fields)`` builds on
 
 from __future__ import annotations
 
+import importlib
 import math
+import pkgutil
 from dataclasses import fields
 
 from lab.params import RobotParams
@@ -26,6 +28,17 @@ from lab.sim.effects.delay import Delay
 from lab.sim.effects.payload import Payload
 
 # isort: on
+
+
+def _discover() -> None:
+    """Import every other module of this package: an effect's file dropped here registers
+    itself (after the lab's own, in the order of the files' names). Such a file imports
+    lab.sim.signals and lab.sim.effects.base, never lab.sim.kernel (which imports this package)."""
+    for module in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        importlib.import_module(f"{__name__}.{module.name}")
+
+
+_discover()
 
 
 def effect_fields(name: str) -> list[str]:

@@ -190,7 +190,8 @@ class Diagnosis:
       ``supply(bundle, n, params) -> (n,) Pa`` with the whole-arm parameters, or
       ``torques(g, params) -> (n, 3) N m`` with {joint index: params};
     - ``combine``: per parameter, how two terms of the effect compose ("add", "min"; others:
-      the later replaces);
+      the later replaces); ``cascade`` (current stage): each term acts on what the previous
+      one left instead (a second spool lag follows the first, as in the plant);
     - ``known(effect, spec) -> {joint index or -1: params}``: a plant effect's exact parameters
       as a baseline term (raise ValueError for one it cannot take);
     - ``unseen(exercise, joints) -> str``: why the runs could not show it, in numbers;
@@ -205,7 +206,7 @@ class Diagnosis:
     known: Callable
     unseen: Callable
     combine: dict[str, str] = field(default_factory=dict)
-    per_joint: bool = True
+    cascade: bool = False
     regressor: Callable | None = None
     regressor_label: str = ""
 

@@ -41,7 +41,6 @@ DIAGNOSIS = Diagnosis(
     known=lambda eff, spec: {-1: {"mass_kg": eff.mass_kg}},
     unseen=_unseen,
     combine={"mass_kg": "add"},
-    per_joint=False,
     regressor=lambda g, js: g.payload[:, js],
     regressor_label="torque of 1 kg at the tip [N m]",
 )

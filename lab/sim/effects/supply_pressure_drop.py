@@ -87,7 +87,6 @@ DIAGNOSIS = Diagnosis(
     apply=lambda bundle, n, p: bundle.supply_path(n, p),
     known=_known,
     unseen=lambda ex, joints: f"the valves draw at most {ex['peak_supply_flow_g_s']:.2g} g/s from the supply",
-    per_joint=False,
     regressor=_drop,
     regressor_label="supply drop [Pa]",
 )

@@ -80,6 +80,7 @@ DIAGNOSIS = Diagnosis(
     apply=_lagged,
     known=_known,
     unseen=lambda ex, joints: f"currents too slow or too small to show a spool lag (peaks {ex['peaks_text']} mA)",
+    cascade=True,
 )
 
 
