@@ -81,7 +81,7 @@ class Effect:
     n_states = 0
     order = 50
     tip_mass_kg = 0.0
-    #: what the effect is, in DIAGNOSIS.md's words (the command line's and the report's)
+    #: what the effect is, in DIAGNOSIS.md's words (the report shows them)
     description = ""
     #: the ``--effect`` text of the smallest plausible size (the diagnosis's coverage asks
     #: whether the runs could have shown it); None: not examined
