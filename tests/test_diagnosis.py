@@ -233,12 +233,13 @@ BENCH_KNOWN = plant_known()  # the bench plant: the datasheet spool, MODEL.md §
 def bench_runs(tmp_path_factory) -> dict[str, list[Path]]:
     """Runs of the bench plant (40 Hz spool, seal friction, the 10 mA driver): a torque sine
     with the arm held and the first 6 s of the E3 trajectory; with no hidden effect, and with a
-    1.5 kg payload hidden."""
+    1.5 kg payload hidden, and with a 25 Hz spool lag hidden on joint 2 behind the bench's own."""
     from lab.sim import motion_experiments as mx
 
     d = tmp_path_factory.mktemp("bench_runs")
     out = {}
-    for name, hidden in (("plain", ()), ("payload", ("payload:mass_kg=1.5",))):
+    hidden_effects = (("plain", ()), ("payload", ("payload:mass_kg=1.5",)), ("lag", ("valve_dynamics:joints=2,natural_hz=25",)))
+    for name, hidden in hidden_effects:
         ps = ex.PlantSettings(valve_dynamics=True, friction=True, effects=hidden)
         sine = ex.TorqueSineSettings(joint=1, frequency_hz=2.0, offset_nm=4.0, duration_s=3.0)
         out[name] = [
@@ -274,6 +275,14 @@ def test_known_baseline_names_the_hidden_effect(bench_runs):
     assert [e["effect"] for e in v["effects"]] == ["payload"], v
     assert v["effects"][0]["params"]["mass_kg"] == pytest.approx(1.5, rel=0.15)
     assert v["shrink"] > 0.8
+
+
+def test_a_hidden_lag_behind_the_known_spool_is_found_as_a_cascade(bench_runs):
+    """The plant's second spool follows the first; the diagnosis fits its lag on top of the
+    known 40 Hz spool (a cascade too), so it names it on its joint at its own frequency."""
+    v = diagnose(bench_runs["lag"], known=BENCH_KNOWN)["verdict"]
+    assert [(e["effect"], e["joints"]) for e in v["effects"]] == [("valve_dynamics", [2])], v
+    assert v["effects"][0]["params"]["bandwidth_hz"] == pytest.approx(25.0, rel=0.2)
 
 
 def test_known_effects_are_parsed_like_simulate_effects():
