@@ -2,9 +2,11 @@
 
 Prints, for the ideal plant and the bench plant (40 Hz spool, seal friction, the +-10 mA
 driver), the simulated-time to wall-time ratio (best of ``--repeats``), the cost of one
-controller tick in µs, and the integration error of the chosen step against a fine reference
-(RK4 at 0.05 ms) on the same run: the largest chamber-pressure difference as a percentage of
-the supply pressure, and the largest joint-angle difference in degrees. Cases: E2's
+controller tick in µs, and the error of the chosen step against a fine reference (RK4 at
+0.05 ms): the largest chamber-pressure difference as a percentage of the supply pressure, and
+the largest joint-angle difference in degrees, of the closed loop run again at the fine step
+(where the encoders' and the D/A's quantisers amplify any difference) and of the logged
+currents replayed open loop at both steps (the integration error itself). Cases: E2's
 torque_sine (arm held), the arm moving (E3's five-pose tour through Slotine-Li and law (17),
 repeated), then the cost of a tick of the three experiments, and how long numba takes to
 compile the core (cold: an empty cache; warm: the cache filled). Every case runs on the
@@ -29,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from lab.sim import experiments as ex
+from lab.sim import kernel
 from lab.sim import motion_experiments as mx
 
 REFERENCE_STEP_S = 0.05e-3
@@ -45,14 +48,23 @@ COMPILE_PROBE = (
 
 def torque_sine_case(ps: ex.PlantSettings, duration_s: float):
     """The issue's case: E2's 10 N m sine on joint 1 at 5 Hz, arm held still, nonlinear law."""
-    result, _ = ex.run_torque_sine(ex.TorqueSineSettings(duration_s=duration_s, frequency_hz=5.0), ps)
-    return result
+    return ex.torque_sine_setup(ex.TorqueSineSettings(duration_s=duration_s, frequency_hz=5.0), ps)
 
 
 def moving_arm_case(ps: ex.PlantSettings, duration_s: float):
     """The arm moving: E3's five-pose tour (Slotine-Li over law (17)), repeated for the duration."""
-    result, _ = mx.run_trajectory(mx.TrajectorySettings(duration_s=duration_s, repeat=True), ps)
-    return result
+    return mx.trajectory_setup(mx.TrajectorySettings(duration_s=duration_s, repeat=True), ps)
+
+
+def replay_states(setup, currents: np.ndarray, rate_hz: float, n_sub: int) -> np.ndarray:
+    """The plant's states at each tick under the logged currents held tick by tick (open loop)."""
+    plant = setup.plant
+    x, h = np.array(setup.x0, dtype=float), 1.0 / rate_hz / n_sub
+    out = np.zeros((len(currents), len(x)))
+    for k, i_cmd in enumerate(currents):
+        out[k] = x
+        x = kernel.rk4(k / rate_hz, x, i_cmd, h, n_sub, *plant._arrays(), plant._S)
+    return out
 
 
 def tick_cost_us(ps: ex.PlantSettings, duration_s: float, repeats: int) -> dict[str, float]:
@@ -86,24 +98,27 @@ def compile_seconds() -> tuple[float, float]:
 
 
 def measure(case, ps: ex.PlantSettings, duration_s: float, repeats: int) -> dict:
+    """Speed of the run, and its error against a fine reference two ways: the closed loop run again
+    at the fine step (the quantisers of the encoders and the D/A amplify any difference: a count
+    or a code flips), and the integration error itself, the logged currents replayed open loop
+    at the chosen and at the fine step."""
     walls = []
     for _ in range(repeats):
+        setup = case(ps, duration_s)
         t0 = time.perf_counter()
-        result = case(ps, duration_s)
+        result, _ = setup.run(ps, 0)
         walls.append(time.perf_counter() - t0)
     wall = min(walls)
-    ref = case(replace(ps, substeps=round(1.0 / ps.rate_hz / REFERENCE_STEP_S)), duration_s)
-    a, b = result.states, ref.states
-    p_err = np.max(np.abs(a[:, 6:12] - b[:, 6:12])) / ps.p_supply_pa * 100.0
-    q_err = np.degrees(np.max(np.abs(a[:, 0:3] - b[:, 0:3])))
-    n_ticks = len(result.states)
-    return {
-        "ratio": duration_s / wall,
-        "tick_us": wall / n_ticks * 1e6,
-        "n_sub": result.n_substeps,
-        "p_err_pct": p_err,
-        "q_err_deg": q_err,
-    }
+    fine = round(1.0 / ps.rate_hz / REFERENCE_STEP_S)
+    ref, _ = case(replace(ps, substeps=fine), duration_s).run(replace(ps, substeps=fine), 0)
+    currents = np.column_stack([result.columns[f"i{j}"] for j in (1, 2, 3)])
+    replayed = replay_states(setup, currents, ps.rate_hz, fine)
+    out = {"ratio": duration_s / wall, "tick_us": wall / len(result.states) * 1e6, "n_sub": result.n_substeps}
+    for key, b in (("loop", ref.states), ("replay", replayed)):
+        a = result.states
+        out[f"p_{key}"] = np.max(np.abs(a[:, 6:12] - b[:, 6:12])) / ps.p_supply_pa * 100.0
+        out[f"q_{key}"] = np.degrees(np.max(np.abs(a[:, 0:3] - b[:, 0:3])))
+    return out
 
 
 def main() -> None:
@@ -117,16 +132,17 @@ def main() -> None:
     cases = {"torque_sine 5 Hz, arm held": torque_sine_case, "moving arm": moving_arm_case}
     print(f"{duration:g} s runs at 500 Hz; reference RK4 at {REFERENCE_STEP_S * 1e3:g} ms; best of {repeats}")
     print(
-        f"{'case':28s} {'plant':20s} {'x real time':>11s} {'us/tick':>8s} {'RK4/tick':>8s} {'p err %Ps':>10s} {'q err deg':>10s}"
+        f"{'case':28s} {'plant':8s} {'x real time':>11s} {'us/tick':>8s} {'RK4/tick':>8s} "
+        f"{'closed loop: p err %Ps':>22s} {'q err deg':>10s} {'replayed: p err %Ps':>20s} {'q err deg':>10s}"
     )
     for case in cases.values():  # compile (or load from the cache) before anything is timed
-        case(plants["bench"], 0.01)
+        case(plants["bench"], 0.01).run(plants["bench"], 0)
     for cname, case in cases.items():
         for pname, ps in plants.items():
             r = measure(case, ps, duration, repeats)
             print(
-                f"{cname:28s} {pname:20s} {r['ratio']:11.1f} {r['tick_us']:8.1f} {r['n_sub']:8d} "
-                f"{r['p_err_pct']:10.2e} {r['q_err_deg']:10.2e}"
+                f"{cname:28s} {pname:8s} {r['ratio']:11.1f} {r['tick_us']:8.1f} {r['n_sub']:8d} "
+                f"{r['p_loop']:22.2e} {r['q_loop']:10.2e} {r['p_replay']:20.2e} {r['q_replay']:10.2e}"
             )
     costs = tick_cost_us(ex.PLANTS["bench"], duration, repeats)
     print("µs per tick, bench plant: " + ", ".join(f"{name} {us:.1f}" for name, us in costs.items()))
