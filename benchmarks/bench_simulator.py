@@ -1,7 +1,8 @@
 """Simulator speed and integration accuracy: 20 s runs at 500 Hz on the compiled core.
 
 Prints, for the ideal plant and the bench plant (40 Hz spool, seal friction, the +-10 mA
-driver), the simulated-time to wall-time ratio (best of ``--repeats``), the cost of one
+driver), the simulated-time to wall-time ratio (best of ``--repeats``; then to the process's
+CPU time, which other jobs on the machine disturb less), the cost of one
 controller tick in µs, and the error of the chosen step against a fine reference (RK4 at
 0.05 ms): the largest chamber-pressure difference as a percentage of the supply pressure, and
 the largest joint-angle difference in degrees, of the closed loop run again at the fine step
@@ -85,6 +86,24 @@ def tick_cost_us(ps: ex.PlantSettings, duration_s: float, repeats: int) -> dict[
     return out
 
 
+def session_cpu_ms(sim_s: float = 4.0, ticks_a_call: int = 3) -> dict[str, float]:
+    """CPU ms per simulated second of one dashboard session of each mode (the Engine advanced
+    ``ticks_a_call`` ticks at a time, as the server's loop does every 5 ms; no rendering)."""
+    from lab.dashboard.engine import Engine
+    from lab.dashboard.settings import Settings
+
+    out = {}
+    for mode in ("torque_sine", "trajectory", "hybrid_force"):
+        engine = Engine(Settings(mode=mode))
+        engine.advance(ticks_a_call)
+        n_calls = round(sim_s * engine.rate_hz / ticks_a_call)
+        c0 = time.process_time()
+        for _ in range(n_calls):
+            engine.advance(ticks_a_call)
+        out[mode] = (time.process_time() - c0) / (n_calls * ticks_a_call / engine.rate_hz) * 1e3
+    return out
+
+
 def compile_seconds() -> tuple[float, float]:
     """Wall time of a short run in a fresh process with an empty numba cache (cold), then again (warm)."""
     with tempfile.TemporaryDirectory() as cache:
@@ -102,18 +121,20 @@ def measure(case, ps: ex.PlantSettings, duration_s: float, repeats: int) -> dict
     at the fine step (the quantisers of the encoders and the D/A amplify any difference: a count
     or a code flips), and the integration error itself, the logged currents replayed open loop
     at the chosen and at the fine step."""
-    walls = []
+    walls, cpus = [], []
     for _ in range(repeats):
         setup = case(ps, duration_s)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result, _ = setup.run(ps, 0)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     wall = min(walls)
     fine = round(1.0 / ps.rate_hz / REFERENCE_STEP_S)
     ref, _ = case(replace(ps, substeps=fine), duration_s).run(replace(ps, substeps=fine), 0)
     currents = np.column_stack([result.columns[f"i{j}"] for j in (1, 2, 3)])
     replayed = replay_states(setup, currents, ps.rate_hz, fine)
-    out = {"ratio": duration_s / wall, "tick_us": wall / len(result.states) * 1e6, "n_sub": result.n_substeps}
+    out = {"ratio": duration_s / wall, "cpu_ratio": duration_s / min(cpus), "tick_us": wall / len(result.states) * 1e6}
+    out["n_sub"] = result.n_substeps
     for key, b in (("loop", ref.states), ("replay", replayed)):
         a = result.states
         out[f"p_{key}"] = np.max(np.abs(a[:, 6:12] - b[:, 6:12])) / ps.p_supply_pa * 100.0
@@ -132,7 +153,7 @@ def main() -> None:
     cases = {"torque_sine 5 Hz, arm held": torque_sine_case, "moving arm": moving_arm_case}
     print(f"{duration:g} s runs at 500 Hz; reference RK4 at {REFERENCE_STEP_S * 1e3:g} ms; best of {repeats}")
     print(
-        f"{'case':28s} {'plant':8s} {'x real time':>11s} {'us/tick':>8s} {'RK4/tick':>8s} "
+        f"{'case':28s} {'plant':8s} {'x real time':>11s} {'(CPU)':>7s} {'us/tick':>8s} {'RK4/tick':>8s} "
         f"{'closed loop: p err %Ps':>22s} {'q err deg':>10s} {'replayed: p err %Ps':>20s} {'q err deg':>10s}"
     )
     for case in cases.values():  # compile (or load from the cache) before anything is timed
@@ -141,11 +162,16 @@ def main() -> None:
         for pname, ps in plants.items():
             r = measure(case, ps, duration, repeats)
             print(
-                f"{cname:28s} {pname:8s} {r['ratio']:11.1f} {r['tick_us']:8.1f} {r['n_sub']:8d} "
+                f"{cname:28s} {pname:8s} {r['ratio']:11.1f} {r['cpu_ratio']:7.1f} {r['tick_us']:8.1f} {r['n_sub']:8d} "
                 f"{r['p_loop']:22.2e} {r['q_loop']:10.2e} {r['p_replay']:20.2e} {r['q_replay']:10.2e}"
             )
     costs = tick_cost_us(ex.PLANTS["bench"], duration, repeats)
     print("µs per tick, bench plant: " + ", ".join(f"{name} {us:.1f}" for name, us in costs.items()))
+    ms = session_cpu_ms(0.4 if args.quick else 4.0)
+    print(
+        "a dashboard session's simulation, CPU ms per simulated s: "
+        + ", ".join(f"{mode} {v:.0f} ({1000 / v:.0f} sessions a core)" for mode, v in ms.items())
+    )
     if args.quick:
         print("numba compile time: not measured with --quick")
     else:
