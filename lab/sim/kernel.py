@@ -236,6 +236,12 @@ def effect_hook(hook, kind, x, off, EP, po, P, S, dx):
         supply_pressure_drop.supply_hook(hook, x, off, EP, po, P, S, dx)
 
 
+#: The hooks as values read from an array: numba compiles a function called with a constant
+#: argument once per constant, so ``run_hooks(SUPPLY, ...)`` would compile the effects' hooks
+#: five times over; ``run_hooks(HOOK[SUPPLY], ...)`` compiles them once.
+HOOK = np.arange(len(HOOK_NAMES), dtype=np.int64)
+
+
 @kernel
 def run_hooks(hook, x, P, EK, EO, EPO, EP, S, dx):
     for e in range(EK.shape[0]):
@@ -246,14 +252,14 @@ def run_hooks(hook, x, P, EK, EO, EPO, EP, S, dx):
 def derivative(t, x, i_cmd, P, RB, EK, EO, EPO, EP, S, dx):
     """dx/dt of the whole plant at ``t`` with the held command ``i_cmd`` [mA] (every effect compiled)."""
     begin(t, x, P, S, dx)
-    run_hooks(SUPPLY, x, P, EK, EO, EPO, EP, S, dx)
+    run_hooks(HOOK[SUPPLY], x, P, EK, EO, EPO, EP, S, dx)
     driver_limit(P, i_cmd, S)
-    run_hooks(CURRENT, x, P, EK, EO, EPO, EP, S, dx)
+    run_hooks(HOOK[CURRENT], x, P, EK, EO, EPO, EP, S, dx)
     valve_flows(P, S)
-    run_hooks(FLOWS, x, P, EK, EO, EPO, EP, S, dx)
+    run_hooks(HOOK[FLOWS], x, P, EK, EO, EPO, EP, S, dx)
     pressure_rates(P, S, dx)
     joint_torques(P, S)
-    run_hooks(TORQUES, x, P, EK, EO, EPO, EP, S, dx)
+    run_hooks(HOOK[TORQUES], x, P, EK, EO, EPO, EP, S, dx)
     motion(P, RB, S, dx)
 
 

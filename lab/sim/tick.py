@@ -33,7 +33,7 @@ N_MEASURED = 17
 def supply_pa(t, x, P, EK, EO, EPO, EP, S, scratch):
     """The supply pressure at the valve inlets in state ``x`` (the supply hooks of the effects)."""
     plant_kernel.begin(t, x, P, S, scratch)
-    plant_kernel.run_hooks(plant_kernel.SUPPLY, x, P, EK, EO, EPO, EP, S, scratch)
+    plant_kernel.run_hooks(plant_kernel.HOOK[plant_kernel.SUPPLY], x, P, EK, EO, EPO, EP, S, scratch)
     return S[plant_kernel.S_PS]
 
 
