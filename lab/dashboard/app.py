@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -41,6 +42,7 @@ from lab.model.arm import DEFAULT_URDF
 STEP_PERIOD_S = 0.005
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
 STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
+GIL_SWITCH_S = 0.0005  #: Python's GIL switch interval while the lab runs [s] (sys.setswitchinterval)
 MAX_CATCH_UP_S = 0.3  #: a session that falls behind more than this skips ahead instead of racing
 FORCE_ARROW_M_PER_N = 0.001  #: 10 cm of arrow per 100 N
 FORCE_ARROW_OFFSETS_M = (-0.03, 0.03, 0.06)  #: across the view from the tip: command, sensor, estimate
@@ -667,11 +669,16 @@ class LabServer:
             view.diagnose.close()
 
     def _loop(self) -> None:
-        """Step every session each pass (at most STEP_PERIOD_S apart), then draw the sessions whose
-        frame is due (FrameClock: staggered, slower under load); pages whose frame is late are drawn
-        between the sessions' steps too, so that a long pass (more simulations than the machine
-        can run) does not stall them; a summary line every ``summary_every_s``. First the compiled
-        core is warmed (compiled or read from its cache)."""
+        """Step every session each pass (at most STEP_PERIOD_S apart, on the pool's threads) while
+        this thread draws the sessions whose frame is due (FrameClock: staggered, slower under
+        load); pages whose frame is late are drawn while the steps run on too, so that a long
+        pass (more simulations than the machine can run) does not stall them; a summary line
+        every ``summary_every_s``. First the compiled core is warmed (compiled or read from its
+        cache)."""
+        # a thread coming back from a compiled tick waits for the GIL up to the switch interval
+        # (5 ms by default) while another runs Python (rendering): with 30 sessions a pass would
+        # spend most of its time waiting, so hand the GIL over more often
+        sys.setswitchinterval(GIL_SWITCH_S)
         try:
             print(f"lab: compiled core ready in {warm_core():.1f} s", flush=True)
         except Exception:  # the sessions compile it themselves then
@@ -685,11 +692,11 @@ class LabServer:
             with self._lock:
                 sessions = dict(self.sessions)
             pending = {self._pool.submit(self._step, view, dt) for view in sessions.values()}
+            self._draw(sessions, now, time.perf_counter() + STEP_PERIOD_S)  # while the pool steps
             while pending:
                 _, pending = wait(pending, timeout=1.0 / clock.min_hz)
                 if pending:
                     self._draw(sessions, time.perf_counter(), 0.0)  # the late pages only
-            self._draw(sessions, now, time.perf_counter() + STEP_PERIOD_S)
             busy = time.perf_counter() - now
             clock.account(busy, dt)
             if now - usage_at[0] >= self.summary_every_s:
