@@ -51,6 +51,8 @@ class Lesson:
     headless: Callable
     #: where the lesson starts: the settings that differ from the lab's defaults (see :meth:`start`)
     baseline: dict = field(default_factory=dict)
+    #: a mystery plant started while this lesson is open hides one of these effects (any when empty)
+    mystery_effects: tuple[str, ...] = ()
 
     def start(self) -> dict:
         """The lesson's complete starting settings: every setting a preset sets (the lab's

@@ -66,7 +66,8 @@ LESSON = Lesson(
             {"mode": "torque_sine", "frequency_hz": 1.0, "amplitude_nm": 10.0, "k_tau_per_s": 40.0, "kp_ma_per_nm": 1.5},
         ),
         Step(
-            "Now 5 Hz: the proportional law lags by tens of degrees; the nonlinear law's error grows to about 15 %.",
+            "Now 5 Hz: the proportional law (red) lags the desired torque (dashed) by tens of degrees; the nonlinear "
+            "law's error grows to about 15 %. The plot shows the last three periods; drag across it to zoom in on a peak.",
             {"frequency_hz": 5.0},
         ),
         Step(
@@ -76,7 +77,8 @@ LESSON = Lesson(
         ),
         Step(
             "Back to K_P = 1.5 and raise the nonlinear law's K to 80/s: the error decays faster, e^(-K t) (18), "
-            "so the 5 Hz peak error falls to about 9 %, with the realistic 40 Hz valve still on. Press Check.",
+            "so the 5 Hz peak error falls to about 10 %, with the realistic 40 Hz valve still on. The numbers are over "
+            "the last 2 s: give them 2 s after a change, then press Check.",
             {"kp_ma_per_nm": 1.5, "k_tau_per_s": 80.0},
         ),
     ),

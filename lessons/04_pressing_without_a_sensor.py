@@ -63,7 +63,7 @@ LESSON = Lesson(
             "Press 220 N: chamber pressures approach the supply and atmosphere; the shoulder uses most of its capacity.",
             {"force_n": 220.0},
         ),
-        Step("Turn friction off: the estimate's lap-periodic error shrinks — it was J^-T tau_f.", {"friction": False}),
+        Step("Turn friction off: the estimate's lap-periodic error shrinks — it was J⁻ᵀ τ_f.", {"friction": False}),
     ),
     objective=Objective(
         "Press 200 N or more with the sensor within 10 % of the command and the estimate within 15 N of the sensor.", objective

@@ -12,6 +12,14 @@ HEADLESS_EFFECTS = ("payload", "valve_dynamics", "friction")
 HEADLESS_SEED = 3
 #: What the student already knows of the bench plant, as ``--known`` effects (as the dashboard does)
 BENCH_KNOWN = ("valve_dynamics", "friction", "driver_limit:current_limit_ma=10")
+#: The effects a mystery started in this lesson hides: those the lesson's recordings show
+#: (measured with these steps, 10 s each: friction, a valve lag, a supply droop, heat transfer and
+#: a payload from steps 1-2; a flow saturation needs the hard sines of steps 4-6). Not drawn: a
+#: leak (closed-loop runs of 20 s move too little air through it: the diagnosis lists it as not
+#: exercised; the command line's closed-chamber valve tests show it) and a delay (a 2.2 ms delay on
+#: joint 2 behind the bench plant's 40 Hz spool was diagnosed none, measured with seed 0).
+LESSON_EFFECTS = ("friction", "valve_dynamics", "supply_pressure_drop", "heat_transfer", "payload", "flow_saturation")
+HARD_SINE = {"mode": "torque_sine", "frequency_hz": 5.0, "amplitude_nm": 20.0}
 
 
 def objective(engine):
@@ -26,10 +34,15 @@ def objective(engine):
     hidden = draw_mystery(s.mystery_seed)
     verdict = result["verdict"]
     if verdict["effect"] != hidden.effect:
-        return (
-            False,
-            f"The diagnosis says {verdict['effect']}. Record another experiment (the trajectory moves every joint) and diagnose again.",
+        unseen = [e["effect"] for e in verdict.get("not_exercised", [])]
+        said = (
+            "The diagnosis finds nothing beyond the bench plant"
+            if verdict["effect"] == "none"
+            else f"The diagnosis says {verdict['effect']} (joints {', '.join(map(str, verdict['joints'])) or '-'})"
         )
+        if unseen:
+            said += f"; it also says what your runs could not show: {', '.join(unseen)}"
+        return False, f"{said}. Drive the valves harder (steps 4-6: a 5 Hz, 20 N·m sine on each joint), add those recordings and diagnose again."
     return True, f"Found it: {hidden.reveal()}; modelled, the gap shrinks by {100 * verdict['shrink']:.0f} % on held-out data."
 
 
@@ -84,8 +97,7 @@ LESSON = Lesson(
     steps=(
         Step(
             "Open the Diagnose tab and start a mystery plant (or your teacher starts one): the server hides one more "
-            "effect (friction, valve lag, a delay, a leak, heat transfer, supply droop, flow saturation or a payload) "
-            "in your plants. The diagnosis compares your runs with the plant you already know, the bench plant: "
+            "effect (friction, a valve lag, a supply droop, heat transfer, a flow saturation or a payload) in your plants. The diagnosis compares your runs with the plant you already know, the bench plant: "
             "seal friction, the 40 Hz valve lag and the ±10 mA driver; what is left beyond it is the hidden effect.",
             {"mode": "trajectory"},
         ),
@@ -96,8 +108,21 @@ LESSON = Lesson(
         ),
         Step(
             "Press Diagnose. Read where the gap lies (which level, which joint, which band), which candidate removes "
-            "most of it on the held-out 30 %, and whether the improvement is significant. Then reveal.",
+            "most of it on the held-out 30 %, and whether the improvement is significant; then Check. If the verdict "
+            "is none, read which effects your runs *could not show* (under the table, and in the report): steps 4-6 "
+            "exercise the valves harder.",
             {},
+        ),
+        Step(
+            "A hard sine on joint 1: 5 Hz and 20 N·m push the valve currents towards their 10 mA, where a flow "
+            "saturation shows. Let it run 10 s, then 'Add this session's recording'.",
+            {**HARD_SINE, "joint": 1},
+        ),
+        Step("The same on joint 2: 10 s, then 'Add this session's recording'.", {**HARD_SINE, "joint": 2}),
+        Step(
+            "The same on joint 3 (its smaller cylinder: 20 N·m is half its reach); 10 s, add the recording, then "
+            "Diagnose again and Check.",
+            {**HARD_SINE, "joint": 3},
         ),
     ),
     objective=Objective("Diagnose your mystery plant's hidden effect from your own recordings.", objective),
@@ -105,9 +130,11 @@ LESSON = Lesson(
         "Why must a candidate be scored on data it was not fitted on?",
         "Which effects show in the chamber level and which only in the rigid-body level?",
         "Why can the torque sine with the arm held still not reveal a payload?",
+        "Why do closed-loop runs of a few seconds hide a small leak, and which test would show it?",
     ),
     headless=headless,
     baseline={"mode": "trajectory"},
+    mystery_effects=LESSON_EFFECTS,
 )
 
 if __name__ == "__main__":

@@ -15,12 +15,15 @@ TRACK_TARGET_DEG = 1.0  #: RMS tracking error on every joint
 
 
 def changes(engine) -> list[str]:
-    from lab.dashboard.settings import Settings
+    """The settings changed from the lab's defaults, as the page names them ("K [1/s]")."""
+    from lab.dashboard.settings import SETTING_WORDS, Settings
 
     default = Settings()
     ignore = {"mode", "outer", "frequency_hz", "speed", "seed"}
     return [
-        f.name for f in fields(Settings) if f.name not in ignore and getattr(engine.settings, f.name) != getattr(default, f.name)
+        SETTING_WORDS.get(f.name, f.name)
+        for f in fields(Settings)
+        if f.name not in ignore and getattr(engine.settings, f.name) != getattr(default, f.name)
     ]
 
 

@@ -22,7 +22,7 @@ def objective(engine):
     err = abs(forces["estimate"][2] - forces["sensor"][2])
     return (
         True,
-        f"At {-forces['sensor'][2]:.0f} N the pressures run near P_s and P_atm; the estimate is off by {err:.1f} N, mostly J^-T tau_f.",
+        f"At {-forces['sensor'][2]:.0f} N the pressures run near P_s and P_atm; the estimate is off by {err:.1f} N, mostly J⁻ᵀ τ_f.",
     )
 
 
@@ -102,7 +102,7 @@ LESSON = Lesson(
         Step(
             "Constant Coulomb friction misses the 7 bar loops by 2.6-3.9 N; adding the pressure term μ_L|A p| "
             "removes 95-100 % of that gap. The arm's seals are modelled the same way: press hard and watch the "
-            "force estimate, which carries J^-T τ_f.",
+            "force estimate, which carries J⁻ᵀ τ_f.",
             {"mode": "hybrid_force", "force_n": 220.0, "friction": True},
         ),
     ),

@@ -17,8 +17,8 @@ import pytest
 from lab.dashboard.capacity import max_normal_force_n, torque_capacity_nm
 from lab.dashboard.engine import Engine
 from lab.dashboard.lab_report import report_html, snapshot
-from lab.dashboard.lesson_panel import CheckResult, describe
-from lab.dashboard.settings import Settings
+from lab.dashboard.lesson_panel import CheckResult
+from lab.dashboard.settings import Settings, describe
 from lab.dashboard.teacher import Teacher
 from lab.lessons import discover_lessons
 from lab.model.arm import ArmModel
@@ -120,6 +120,9 @@ def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():
 def test_describe_reads_a_steps_settings():
     assert describe({"p_supply_pa": 4.0e5, "friction": False}) == "supply [kPa abs] 400, seal friction off"
     assert describe({}) == "nothing"
+    # the page's names, not the identifiers
+    words = describe({"mode": "trajectory", "outer": "slotine_li"})
+    assert words == "experiment Five-pose trajectory, outer loop Slotine-Li (33)"
 
 
 def test_the_capacities_follow_the_supply():
@@ -133,3 +136,21 @@ def test_the_capacities_follow_the_supply():
     assert 220.0 < forces[-1] < 220.0 / 0.9
     # the issue's impossible command: 240 N at 300 kPa is far beyond the arm
     assert forces[0] < 240.0
+
+
+def test_a_short_plot_window_carries_every_display_row():
+    """Three periods of a 5 Hz sine (0.6 s, 61 display rows at 100 Hz) are plotted row by row,
+    so the phase lag of lesson 2 is drawn from a point every 10 ms; the 5 s window keeps every
+    2nd row (PLOT_POINTS); the rows are the newest ones, on a stride fixed from frame to frame."""
+    from lab.dashboard.render import PLOT_POINTS, plot_rows
+    from lab.dashboard.ring import Ring
+
+    ring = Ring(500, 1)
+    for k in range(1234):
+        ring.append([k])
+    rows, stride = plot_rows(ring, 61)
+    assert stride == 1 and list(rows[:, 0]) == list(range(1173, 1234))
+    rows, stride = plot_rows(ring, 501)
+    assert stride == 2 and len(rows) == PLOT_POINTS and rows[-1, 0] == 1232 and np.all(rows[:, 0] % 2 == 0)
+    ring.append([1234])
+    assert plot_rows(ring, 501)[0][-1, 0] == 1234  # the same rows a frame later, one newer

@@ -62,7 +62,7 @@ def test_challenge_counts_changes():
     engine.update(k_tau_per_s=120.0)
     engine.advance(1500)
     ok, feedback = les.objective.check(engine)
-    assert ok and "1 change(s): k_tau_per_s" in feedback, feedback
+    assert ok and "1 change(s): K [1/s]" in feedback, feedback
 
 
 # --- a class goes through the lessons: each from its own baseline, its steps a path to its objective ---
@@ -121,3 +121,37 @@ def test_presets_are_complete_so_order_does_not_matter():
     b.update(**PRESETS["Fig. 4 at 5 Hz"])
     assert a.settings == b.settings and a.settings.valve_dynamics and a.settings.driver_limit_ma == 10.0
     assert complete() == {k: v for k, v in asdict(Settings()).items() if k not in SESSION_OWN}
+
+
+def test_lesson5_feedback_names_what_the_runs_could_not_show():
+    """A verdict of none is not a pass, and the feedback passes on what the diagnosis says the
+    runs could not show (without naming the hidden effect itself) and the steps that exercise it."""
+    les = _lesson(5)
+    engine = Engine(Settings(mode="trajectory", mystery_seed=1))  # seed 1: a flow saturation on joint 3
+    reason = {"effect": "flow_saturation", "reason": "|i| never above 4.3 mA on the held-out data"}
+    engine.last_diagnosis = {"verdict": {"effect": "none", "joints": [], "shrink": 0.0, "not_exercised": [reason]}}
+    ok, feedback = les.objective.check(engine)
+    assert not ok and "could not show: flow_saturation" in feedback and "steps 4-6" in feedback, feedback
+    engine.last_diagnosis = {"verdict": {"effect": "flow_saturation", "joints": [3], "shrink": 0.99, "not_exercised": []}}
+    ok, feedback = les.objective.check(engine)
+    assert ok and "flow_saturation" in feedback, feedback
+    # the hard sines of steps 4-6 are on every joint in turn
+    assert [st.settings.get("joint") for st in les.steps[3:]] == [1, 2, 3]
+
+
+def test_a_mystery_started_in_lesson_5_hides_an_effect_its_recordings_show():
+    from types import SimpleNamespace
+
+    from lab.dashboard.diagnose_panel import DiagnosePanel
+    from lab.sim.mystery import draw_mystery
+
+    les = _lesson(5)
+    seeds = []
+    panel = object.__new__(DiagnosePanel)  # only what start_mystery touches
+    panel.view = SimpleNamespace(lesson=SimpleNamespace(lesson=les), set=lambda mystery_seed: seeds.append(mystery_seed))
+    panel.mystery_text = SimpleNamespace(content="")
+    for _ in range(40):
+        panel.start_mystery()
+    drawn = {draw_mystery(s).effect for s in seeds}
+    assert drawn <= set(les.mystery_effects) and len(drawn) >= 3, drawn
+    assert "leakage" not in les.mystery_effects

@@ -27,12 +27,12 @@ from viser.extras import ViserUrdf
 
 from lab.dashboard.capacity import max_normal_force_n, torque_capacity_nm
 from lab.dashboard.diagnose_panel import DiagnosePanel, report_figures, sweep_stale_folders
-from lab.dashboard.engine import DISPLAY_SECONDS, RECORD_SECONDS, Engine
+from lab.dashboard.engine import DISPLAY_EVERY, DISPLAY_SECONDS, RECORD_SECONDS, Engine
 from lab.dashboard.intake import guard_values
 from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
 from lab.dashboard.lesson_panel import LessonPanel
-from lab.dashboard.render import PLOT_STRIDE, FrameClock, JointPoser, Pace, PressureBars, process_usage
-from lab.dashboard.settings import MODES, OUTER, PRESETS, RANGES, REBUILD, Settings, shown
+from lab.dashboard.render import FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
+from lab.dashboard.settings import MODE_LABELS, MODES, OUTER_LABELS, PRESETS, RANGES, REBUILD, Settings, shown
 from lab.dashboard.teacher import Teacher
 from lab.diagnosis.model import plant_known
 from lab.errors import SimulationDiverged
@@ -53,17 +53,12 @@ SINE_PERIODS_SHOWN = 3.0  #: the torque plot shows this many periods of the sine
 NO_PRESET = "(choose)"
 MAX_RUNS_KEPT = 12  #: the lab report keeps this many finished runs
 SUMMARY_EVERY_S = 30.0  #: the server prints a one-line summary this often
-MODE_LABELS = {
-    "torque_sine": "Torque sine (arm held)",
-    "trajectory": "Five-pose trajectory",
-    "hybrid_force": "Hybrid force circle",
-    "hold": "Free hold",
-}
 LABEL_MODES = {v: k for k, v in MODE_LABELS.items()}
+LABEL_OUTER = {v: k for k, v in OUTER_LABELS.items()}
 
 
 def _series(label: str, colour: str, width: float = 1.5, dash: list | None = None) -> uplot.Series:
-    s = uplot.Series(label=label, stroke=colour, width=width)
+    s = uplot.Series(label=label, stroke=colour, width=width, points={"show": False})  # lines, no sample markers
     if dash:
         s["dash"] = dash
     return s
@@ -107,8 +102,9 @@ class SessionView:
         )
         self.poser = JointPoser(self.urdf, urdf)
         self.bars = PressureBars(sc)
-        self.client.camera.position = (1.3, -1.1, 0.8)  # the arm and the pressure bars in the middle column
-        self.client.camera.look_at = (0.15, 0.0, 0.2)
+        # the arm at full reach (the five poses), the table and the pressure bars in the middle column
+        self.client.camera.position = (1.5, -1.3, 0.95)
+        self.client.camera.look_at = (0.12, 0.0, 0.28)
 
     # --- controls ---------------------------------------------------------------------------
 
@@ -165,8 +161,8 @@ class SessionView:
         with gui.add_folder("Experiment"):
             self.mode = gui.add_dropdown("Experiment", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS[s.mode])
             self.mode.on_update(lambda _: self._changed(mode=LABEL_MODES[self.mode.value]))
-            self.outer = gui.add_dropdown("Outer loop", OUTER, initial_value=s.outer)
-            self.outer.on_update(lambda _: self._changed(outer=self.outer.value))
+            self.outer = gui.add_dropdown("Outer loop", tuple(OUTER_LABELS.values()), initial_value=OUTER_LABELS[s.outer])
+            self.outer.on_update(lambda _: self._changed(outer=LABEL_OUTER[self.outer.value]))
             self.joint = gui.add_dropdown("Sine joint", ("1", "2", "3"), initial_value=str(s.joint))
             self.joint.on_update(lambda _: self._changed(joint=int(self.joint.value)))
             self.preset = gui.add_dropdown(
@@ -384,7 +380,7 @@ class SessionView:
         for field, (handle, scale) in self.controls.items():
             handle.value = self._shown(getattr(s, field), scale)
         self.mode.value = MODE_LABELS[s.mode]
-        self.outer.value, self.joint.value = s.outer, str(s.joint)
+        self.outer.value, self.joint.value = OUTER_LABELS[s.outer], str(s.joint)
 
     def toggle_pause(self) -> None:
         self.paused = not self.paused
@@ -503,9 +499,9 @@ class SessionView:
 
     def render(self, plots: bool = True) -> None:
         """Push one frame in one batch: the joint rotations, the pressure bars, the tip trace,
-        marker and arrows; with ``plots``, the mode's plot and the pressure plot (every
-        PLOT_STRIDE-th display row, views of the engine's rings) and the status line over the
-        numbers. Hidden elements are left alone; viser drops values that did not change."""
+        marker and arrows; with ``plots``, the mode's plot and the pressure plot (the display
+        rows of the plots' window, views of the engine's rings: :func:`plot_rows`) and the status
+        line over the numbers. Hidden elements are left alone; viser drops values that did not change."""
         with self.lock:
             e = self.engine
             ch = e.channels[0]
@@ -525,11 +521,12 @@ class SessionView:
                 tip_ref = np.array([ch.last[ch.index[k]] for k in ("x_ref", "y_ref", "z_ref")])
             forces = e.forces_n()
             if plots:
-                rows = ch.display.every(PLOT_STRIDE)
+                window_rows = int(round(getattr(self, "_window_s", DISPLAY_SECONDS) * e.rate_hz / DISPLAY_EVERY)) + 1
+                rows, stride = plot_rows(ch.display, window_rows)
                 col = {name: rows[:, k] for name, k in ch.index.items()}
                 t = col["t"] - col["t"][-1]  # seconds before now: a fixed window, whatever the run's time
                 pressure = (t, *(col[f"p{c}{j}"] / 1e3 for j in (1, 2, 3) for c in "ab"))
-                numbers, mode_plot = self._numbers_and_plot(mode, ch, col, t, forces)
+                numbers, mode_plot = self._numbers_and_plot(mode, ch, col, t, forces, stride)
                 numbers = self.pace.line(e.t, self.paused, e.settings.speed) + "\n\n" + numbers
         with self.client.atomic():
             self.poser.set(q)
@@ -546,14 +543,15 @@ class SessionView:
                 mode_plot[0].data = mode_plot[1]
                 self.numbers.content = numbers
 
-    def _numbers_and_plot(self, mode: str, ch, col: dict, t: np.ndarray, forces: dict) -> tuple[str, tuple]:
-        """The numbers' markdown and (the mode's plot, its columns), from the plots' rows ``col``."""
+    def _numbers_and_plot(self, mode: str, ch, col: dict, t: np.ndarray, forces: dict, stride: int) -> tuple[str, tuple]:
+        """The numbers' markdown and (the mode's plot, its columns), from the plots' rows ``col``
+        (every ``stride``-th display row)."""
         e = self.engine
         if mode == "torque_sine":
             j = e.settings.joint
             cyl = e.params.cylinders[j - 1]
             ra = cyl.pulley_radius_m * cyl.area_m2
-            other = e.channels[1].display.every(PLOT_STRIDE)
+            other = e.channels[1].display.every(stride)
             n = min(len(other), len(t))
             ref = col[f"tau_ref{j}"][-n:]
             tn = ra * (col[f"pa{j}"] - col[f"pb{j}"])[-n:]
@@ -570,7 +568,7 @@ class SessionView:
                 f"J{j + 1} {v:.2f}°" for j, v in enumerate(e.tracking_errors_deg())
             )
             return text, (self.plot_track, track)
-        est = -ch.derived_values.every(PLOT_STRIDE)[-len(t) :, 0]
+        est = -ch.derived_values.every(stride)[-len(t) :, 0]
         n = min(len(est), len(t))
         force = (t[-n:], -col["fz_ref"][-n:], -col["fz"][-n:], est[-n:])
         if not forces:

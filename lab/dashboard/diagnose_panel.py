@@ -22,7 +22,7 @@ import numpy as np
 
 from lab.dashboard.intake import MAX_UPLOAD_BYTES, guard_uploads
 from lab.errors import LabError
-from lab.sim.mystery import draw_mystery
+from lab.sim.mystery import draw_mystery, mystery_effects
 
 MAX_RUNS = 12  #: runs (CSV files) a session holds at once
 MAX_SESSION_FILES = 2 * MAX_RUNS  #: files on disk per session, whatever their names (a run is a CSV + its JSON)
@@ -72,6 +72,18 @@ def _zip_entries(data: bytes) -> int | None:
     if end < 0 or len(data) < end + 22:
         return None
     return int.from_bytes(data[end + 10 : end + 12], "little")
+
+
+def _where(where: dict) -> str:
+    """diagnosis.json's ``where`` as a line: "valve_flow, joint 1, 19.5-102 Hz, throughout the runs"."""
+    joints = where.get("joints") or []
+    band = where.get("band_hz")
+    parts = [
+        str(where.get("subsystem", "-")),
+        (f"joint{'s' if len(joints) > 1 else ''} {', '.join(map(str, joints))}" if joints else "no joint"),
+        (f"{band[0]:.3g}-{band[1]:.3g} Hz" if isinstance(band, (list, tuple)) and len(band) == 2 else "no band"),
+    ]
+    return ", ".join(parts + ([where["condition"]] if where.get("condition") else []))
 
 
 class DiagnosePanel:
@@ -303,9 +315,12 @@ class DiagnosePanel:
                 if nominal
                 else ""
             )
-            + f"**Where:** {where.get('subsystem', '-')}, joints {where.get('joints', [])}, band {where.get('band_hz', '-')} Hz, "
-            f"{where.get('condition', '')}\n\n**Gap** ({result['gap']['metric']}): {result['gap']['total']:.3f} · "
+            + f"**Where:** {_where(where)}\n\n**Gap** ({result['gap']['metric']}): {result['gap']['total']:.3f} · "
             f"validation: {result['validation']}"
+            + "".join(
+                f"\n\n**Your runs could not show {html.escape(str(e['effect']))}:** {html.escape(str(e.get('reason', '')))}"
+                for e in v.get("not_exercised", [])
+            )
         )
         rows = "".join(
             f"<tr><td>{html.escape(str(c['effect']))}</td><td>{', '.join(map(str, c['joints'])) or '-'}</td>"
@@ -340,7 +355,14 @@ class DiagnosePanel:
     # --- mystery ------------------------------------------------------------------------------
 
     def start_mystery(self) -> None:
-        seed = random.SystemRandom().randrange(2**31 - 1)
+        """A hidden effect drawn at random: among the open lesson's ``mystery_effects`` (those its
+        recordings can show), else among them all."""
+        les = self.view.lesson.lesson
+        effects = (les.mystery_effects if les else ()) or mystery_effects()
+        rng = random.SystemRandom()
+        seed = rng.randrange(2**31 - 1)
+        while draw_mystery(seed).effect not in effects:
+            seed = rng.randrange(2**31 - 1)
         self.view.set(mystery_seed=seed)
         self.mystery_text.content = "*A hidden effect is in your plants now. Record, diagnose, then reveal.*"
 

@@ -11,39 +11,9 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 
-from lab.dashboard.settings import complete
+from lab.dashboard.settings import complete, describe
 
 FREE_LAB = "— free lab (no lesson) —"
-#: How a step's settings read on the page.
-SETTING_WORDS = {
-    "mode": "experiment",
-    "outer": "outer loop",
-    "joint": "sine joint",
-    "frequency_hz": "frequency [Hz]",
-    "amplitude_nm": "amplitude [N·m]",
-    "k_tau_per_s": "K [1/s]",
-    "kp_ma_per_nm": "K_P [mA/N·m]",
-    "omega_rad_s": "ω [rad/s]",
-    "lambda_per_s": "Λ [1/s]",
-    "p_supply_pa": "supply [kPa abs]",
-    "force_n": "normal force [N]",
-    "valve_dynamics": "valve dynamics",
-    "driver_limit_ma": "driver limit [mA]",
-    "friction": "seal friction",
-}
-
-
-def describe(settings: dict) -> str:
-    """``{"p_supply_pa": 4e5, "friction": False}`` as "supply [kPa abs] 400, seal friction off"."""
-
-    def value(k, v):
-        if isinstance(v, bool):
-            return "on" if v else "off"
-        if k == "p_supply_pa":
-            return f"{v / 1e3:g}"
-        return f"{v:g}" if isinstance(v, float) else str(v)
-
-    return ", ".join(f"{SETTING_WORDS.get(k, k)} {value(k, v)}" for k, v in settings.items()) or "nothing"
 
 
 @dataclass

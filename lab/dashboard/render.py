@@ -26,7 +26,7 @@ from viser.extras import ViserUrdf
 MAX_HZ = 24.0  #: the scene's frame rate when there is room [Hz]
 MIN_HZ = 2.0  #: the lowest it goes under load (the status line still changes every 0.5 s) [Hz]
 PLOT_HZ = 12.0  #: plots are redrawn at most this often [Hz]
-PLOT_STRIDE = 2  #: plots carry every 2nd display row: 250 points for the 5 s window at 100 Hz
+PLOT_POINTS = 250  #: at most this many points a plotted series carries (every 2nd display row of the 5 s window)
 BUSY_HIGH, BUSY_LOW = 0.75, 0.5  #: the loop's busy fraction above which the rate drops, below which it climbs
 LAG_S = 0.1  #: a loop pass that works longer than this lowers the rate at once (the simulations step in lumps)
 P_ATM_PA, P_FULL_PA = 101325.0, 790825.0  #: a bar is empty at atmosphere and BAR_FULL_M tall at the supply (100 psig)
@@ -211,6 +211,17 @@ class FrameClock:
             self._busy_s = self._wall_s = 0.0
 
 
+def plot_rows(ring, window_rows: int) -> tuple[np.ndarray, int]:
+    """(the rows a plot shows, its stride): the last ``window_rows`` display rows of ``ring``,
+    every one of them when they are at most PLOT_POINTS (a short window, e.g. three periods of a
+    5 Hz sine: 61 rows), else every k-th so that at most PLOT_POINTS are sent; a strided view
+    whose rows stay the same from frame to frame."""
+    n = max(2, min(len(ring), window_rows))
+    stride = max(1, -(-n // PLOT_POINTS))
+    shown = -(-n // stride)  # ceil(n / stride) rows
+    return ring.every(stride)[-shown:], stride
+
+
 def process_usage() -> tuple[float, float]:
     """(CPU seconds used by this process so far, all threads; resident memory [MB])."""
     rss_mb = float("nan")
@@ -227,4 +238,4 @@ def process_usage() -> tuple[float, float]:
     return time.process_time(), rss_mb
 
 
-__all__ = ["FrameClock", "JointPoser", "Pace", "PressureBars", "process_usage", "PLOT_STRIDE"]
+__all__ = ["FrameClock", "JointPoser", "Pace", "PressureBars", "plot_rows", "process_usage"]
