@@ -112,7 +112,7 @@ def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():
         ],
     }
     page = report_html(asdict(engine.settings), [run], lessons, checks, diagnosis)
-    assert page.count("<img") == 1 and "frequency_hz" in page and "Verdict: friction" in page
+    assert page.count("<img") == 1 and "frequency [Hz]" in page and "Verdict: friction" in page
     assert "Nonlinear peak error 9 %" in page and page.count("not checked") == len(lessons) - 1
     assert "http://" not in page and "https://" not in page  # offline: nothing to fetch
 

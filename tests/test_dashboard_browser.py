@@ -726,7 +726,7 @@ def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server,
             r = _follow(page, server, 5, seed=seed)
         finally:
             context.close()
-        assert r["checks"][-1].startswith("Done!"), r
+        assert r["checks"][-1].startswith("Done!"), (seed, r["verdict"], r["checks"], r["judged"])
         verdicts[seed] = r["verdict"]
     for seed, verdict in verdicts.items():
         assert f"Verdict: {draw_mystery(seed).effect}" in verdict, (seed, draw_mystery(seed).spec, verdict)

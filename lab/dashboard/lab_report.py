@@ -20,8 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lab.dashboard.lesson_panel import describe  # noqa: E402
-from lab.dashboard.settings import SESSION_OWN  # noqa: E402
+from lab.dashboard.settings import SESSION_OWN, SETTING_WORDS, describe, shown_value  # noqa: E402
 
 MODE_TITLES = {
     "torque_sine": "Torque sine, arm held (nonlinear (17) vs proportional)",
@@ -143,7 +142,7 @@ def report_html(
     e = html.escape
     parts = [
         "<h2>Settings now</h2>",
-        _table(("setting", "value"), [(k, v) for k, v in settings.items()]),
+        _table(("setting", "value"), [(SETTING_WORDS.get(k, k), shown_value(k, v)) for k, v in settings.items()]),
         f"<h2>Experiment runs ({len(runs)})</h2>",
     ]
     if not runs:

@@ -46,7 +46,7 @@ class LessonPanel:
         self.pick = gui.add_dropdown(
             "Lesson", names, initial_value=FREE_LAB, hint="opening a lesson applies its starting settings"
         )
-        self.pick.on_update(lambda _: self.open(names.index(self.pick.value) - 1 if self.pick.value != FREE_LAB else None))
+        self.pick.on_update(lambda _: self._picked(names.index(self.pick.value) - 1 if self.pick.value != FREE_LAB else None))
         self.objective = gui.add_markdown("")
         self.step_text = gui.add_markdown("")
         self.buttons = gui.add_button_group("Step", ("Previous", "Apply this step", "Next"))
@@ -92,6 +92,12 @@ class LessonPanel:
         self._show()
         if self.lesson:
             self.feedback.content = f"*Lesson {self.lesson.number} started from its own settings.*"
+
+    def _picked(self, index: int | None) -> None:
+        """The Lesson box changed: open that lesson, unless it is the one open (a repeated update
+        from the page, e.g. under load, must not restart the run and drop a mystery plant started since)."""
+        if index != self.index:
+            self.open(index)
 
     def button(self, which: str) -> None:
         les = self.lesson

@@ -119,22 +119,26 @@ SETTING_WORDS = {
     "valve_dynamics": "valve dynamics",
     "driver_limit_ma": "driver limit [mA]",
     "friction": "seal friction",
+    "speed": "speed [× real time]",
+    "seed": "sensor noise seed",
+    "mystery_seed": "mystery plant seed (-1: none)",
 }
+
+
+def shown_value(key: str, value) -> str:
+    """A setting's value as the page shows it: on/off, kPa, the page's names of modes and loops."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if key == "p_supply_pa":
+        return f"{value / 1e3:g}"
+    if key in LABELS:
+        return LABELS[key].get(value, value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def describe(settings: dict) -> str:
     """``{"p_supply_pa": 4e5, "friction": False}`` as "supply [kPa abs] 400, seal friction off"."""
-
-    def value(k, v):
-        if isinstance(v, bool):
-            return "on" if v else "off"
-        if k == "p_supply_pa":
-            return f"{v / 1e3:g}"
-        if k in LABELS:
-            return LABELS[k].get(v, v)
-        return f"{v:g}" if isinstance(v, float) else str(v)
-
-    return ", ".join(f"{SETTING_WORDS.get(k, k)} {value(k, v)}" for k, v in settings.items()) or "nothing"
+    return ", ".join(f"{SETTING_WORDS.get(k, k)} {shown_value(k, v)}" for k, v in settings.items()) or "nothing"
 
 
 #: What a preset or a lesson's baseline sets: everything but the session's own speed, noise seed and mystery.
