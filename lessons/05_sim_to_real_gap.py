@@ -109,7 +109,7 @@ LESSON = Lesson(
         Step(
             "Press Diagnose. Read where the gap lies (which level, which joint, which band), which candidate removes "
             "most of it on the held-out 30 %, and whether the improvement is significant; then Check. If the verdict "
-            "is none, read which effects your runs *could not show* (under the table, and in the report): steps 4-6 "
+            "is none, read which effects your runs *could not show* (listed under the verdict): steps 4-6 "
             "exercise the valves harder.",
             {},
         ),

@@ -594,6 +594,9 @@ def _diagnose_mystery(page, server, shots: Path | None) -> str:
         _wait_until(page, lambda: _sim_time(server) > 10.5, 120.0, "10 s of the run")
         page.get_by_role("tab", name="Diagnose").click()
         _click(page, "Add this session's recording")
+        # the runs list names the new files before the student moves on (viser may run the next
+        # click's callback first: a recording taken after the next step's restart has no run)
+        page.locator("p", has_text=f"session{k}_").wait_for(timeout=60_000)
         page.get_by_role("tab", name="Lab").click()
     _click(page, "Next")
     page.get_by_text(f"Step 3 of {len(les.steps)}.").wait_for()
@@ -726,7 +729,8 @@ def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server,
             r = _follow(page, server, 5, seed=seed)
         finally:
             context.close()
-        assert r["checks"][-1].startswith("Done!"), (seed, r["verdict"], r["checks"], r["judged"])
+        judged = r["judged"]
+        assert r["checks"][-1].startswith("Done!"), (seed, judged["mystery_seed"], judged["mode"], r["verdict"], r["checks"])
         verdicts[seed] = r["verdict"]
     for seed, verdict in verdicts.items():
         assert f"Verdict: {draw_mystery(seed).effect}" in verdict, (seed, draw_mystery(seed).spec, verdict)
