@@ -451,7 +451,29 @@ def read_run(csv_path: str | Path) -> Run:
             f"{side}: key '{CSV_HASH_KEY}' does not match {path.name}: the CSV was replaced or edited after this "
             "sidecar was written (an interrupted write?); remove the key to accept the CSV as it is"
         )
+    _check_supply_is_absolute(columns, meta, str(path))
     return Run(csv_path=path, columns=columns, meta=meta)
+
+
+#: ``ps`` whose 95th percentile is this close (a fraction of the supply) to the supply less one
+#: atmosphere reads gauge pressure: a supply sags under flow but returns to its setting at rest.
+GAUGE_MATCH = 0.02
+
+
+def _check_supply_is_absolute(columns: Mapping[str, np.ndarray], meta: Mapping, where: str) -> None:
+    """Raise if the ``ps`` column sits one atmosphere below the sidecar's supply setting (gauge
+    pressures: every pressure column passes the plausibility range at these levels)."""
+    ps = columns.get("ps")
+    if ps is None or not np.isfinite(ps).any():
+        return
+    supply, p_atm = meta["supply_pressure_pa"], meta["ambient"]["p_atm_pa"]
+    top = float(np.nanpercentile(ps, 95.0))
+    if abs(top - (supply - p_atm)) <= GAUGE_MATCH * supply:
+        raise LogFormatError(
+            f"{where}: column 'ps' peaks at {top:.0f} Pa, one atmosphere below the sidecar's supply_pressure_pa = "
+            f"{supply:.0f} Pa: gauge pressures? LOG_FORMAT.md wants absolute pascals in 'ps', 'pa1'..'pb3' "
+            f"(add {p_atm:.0f} Pa); or, if the supply was really set lower, give that setting as supply_pressure_pa"
+        )
 
 
 def _sha256(text: str) -> str:

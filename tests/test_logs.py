@@ -597,3 +597,22 @@ def test_reads_a_long_run(tmp_path):
     run = read_run(tmp_path / "long.csv")
     assert run.n_samples == n and len(run.columns) == 20
     np.testing.assert_array_equal(run["t"], cols["t"])
+
+
+def test_gauge_supply_is_refused_naming_the_column(tmp_path):
+    """Gauge pressures of a torque sine pass every range check (chambers at 2-7 bar); the supply
+    column, one atmosphere below the sidecar's setting, gives them away."""
+    cols = good_columns(50)
+    gauge = {k: (v - 101325.0 if k.startswith(("pa", "pb", "ps")) else v) for k, v in cols.items()}
+    with pytest.raises(LogFormatError, match=r"column 'ps' peaks at 689500 Pa.*gauge pressures"):
+        read_run(put(tmp_path, csv_text(gauge)))
+    # the same run read with the regulator really set one atmosphere lower is accepted
+    assert read_run(put(tmp_path, csv_text(gauge), meta_with(supply_pressure_pa=689500.0))).meta["supply_pressure_pa"] == 689500.0
+
+
+def test_a_sagging_supply_is_not_mistaken_for_gauge(tmp_path):
+    """A supply that droops under flow (here to one atmosphere below its setting for a third of
+    the run) still reads: at rest it is back at its setting."""
+    cols = good_columns(60)
+    cols["ps"] = np.where(np.arange(60) % 3 == 0, 790825.0 - 101325.0, 790825.0)
+    assert read_run(put(tmp_path, csv_text(cols))).columns["ps"].min() == 689500.0
