@@ -48,7 +48,10 @@ def summary_lines(result: dict) -> list[str]:
     subs = ", ".join(f"{k} {x:.3g}" for k, x in gap["by_subsystem"].items() if x is not None)
     lines.append(f"  by subsystem: {subs}")
     w = result["where"]
-    lines.append(f"  where: {w['subsystem']} on joint(s) {w['joints']}, band {w['band_hz']} Hz, {w['condition']}")
+    if w["subsystem"] is None:
+        lines.append("  where: nowhere beyond the sensor noise")
+    else:
+        lines.append(f"  where: {w['subsystem']} on joint(s) {w['joints']}, band {w['band_hz']} Hz, {w['condition']}")
     for c in result["candidates"][:4]:
         mark = "significant" if c["significant"] else "not significant"
         lines.append(f"  {c['effect']:22s} joints {c['joints']}: shrink {c['shrink']:.2f} ({mark})")

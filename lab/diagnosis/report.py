@@ -348,7 +348,8 @@ def report_html(result: dict, details: dict) -> str:
             for k, x in enumerate(v["effects"])
         )
         verdict = (
-            f"<p><b>{e(' + '.join(x['effect'] for x in v['effects']))}</b>: together they shrink the gap by "
+            f"<p><b>{e(' + '.join(x['effect'] for x in v['effects']))}</b>: "
+            f"{'together they shrink' if len(v['effects']) > 1 else 'it shrinks'} the gap by "
             f"{100 * v['shrink']:.0f} % on held-out data (forward selection: each added on top of the earlier ones, "
             "all refitted together, kept only while its addition is significant on held-out data).</p>"
             "<table><tr><th>#</th><th>effect</th><th>joints</th><th>parameters</th><th>gap after</th>"
