@@ -594,8 +594,9 @@ def _diagnose_mystery(page, server, shots: Path | None) -> str:
         _wait_until(page, lambda: _sim_time(server) > 10.5, 120.0, "10 s of the run")
         page.get_by_role("tab", name="Diagnose").click()
         _click(page, "Add this session's recording")
-        # the runs list names the new files before the student moves on (viser may run the next
-        # click's callback first: a recording taken after the next step's restart has no run)
+        # the runs list names the new files before the student moves on: viser runs each click's
+        # callback in a thread pool, so the next step's restart could otherwise be handled first
+        # (not the cause of the intermittent 'none' above: it came with both recordings listed)
         page.locator("p", has_text=f"session{k}_").wait_for(timeout=60_000)
         page.get_by_role("tab", name="Lab").click()
     _click(page, "Next")
