@@ -447,3 +447,25 @@ def test_the_session_cap():
             assert view3 is not view
     finally:
         capped.stop()
+
+
+def test_viser_race_drops_a_frame_quietly_and_other_failures_are_printed(capsys):
+    from lab.dashboard.app import viser_race_dropped
+
+    class View:
+        def __init__(self, error):
+            self.error, self.frames = error, 0
+
+        def render(self, plots):
+            if self.error is not None:
+                raise self.error
+            self.frames += 1
+
+    ok = View(None)
+    assert viser_race_dropped(ok, True) is False and ok.frames == 1
+    assert viser_race_dropped(View(RuntimeError("deque mutated during iteration")), True) is True
+    assert "Traceback" not in capsys.readouterr().err
+    assert viser_race_dropped(View(RuntimeError("something else")), True) is False
+    assert viser_race_dropped(View(ValueError("bad")), False) is False
+    err = capsys.readouterr().err
+    assert err.count("Traceback") == 2 and "something else" in err and "ValueError: bad" in err

@@ -593,6 +593,26 @@ def warm_core() -> float:
     return time.perf_counter() - t0
 
 
+def viser_race_dropped(view, plots: bool) -> bool:
+    """Render one session's frame; True if viser's known cross-thread race dropped it.
+
+    viser 1.1 sets its message buffer's ``asyncio.Event`` from the calling thread as well as from
+    its event loop (``AsyncMessageBuffer.push``); when the loop thread is adding or removing a
+    waiter at that instant, ``Event.set`` raises "deque mutated during iteration". The message
+    itself is already queued and the next frame goes out, so the frame is counted, not reported.
+    Any other failure is printed and the server goes on.
+    """
+    try:
+        view.render(plots)
+    except RuntimeError as e:
+        if "mutated during iteration" in str(e):
+            return True
+        traceback.print_exc()
+    except Exception:
+        traceback.print_exc()
+    return False
+
+
 class LabServer:
     """The viser server, its sessions and the loop that steps them.
 
@@ -682,6 +702,7 @@ class LabServer:
         except Exception:  # the sessions compile it themselves then
             traceback.print_exc()
         clock = self.clock = FrameClock()
+        self.frames_dropped = 0
         last = time.perf_counter()
         usage_at = (last, *process_usage())  # (wall, CPU s, RSS MB) at the last summary
         while self._running:
@@ -717,10 +738,7 @@ class LabServer:
                 break  # the rest stay due and go first next time
             if cid not in self.sessions:
                 continue
-            try:
-                sessions[cid].render(plots)
-            except Exception:
-                traceback.print_exc()
+            self.frames_dropped += viser_race_dropped(sessions[cid], plots)
             self.clock.drawn(cid, now, plots)
 
     def _summary(self, sessions: dict, since: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -738,6 +756,8 @@ class LabServer:
         parts.append(f"display {self.clock.hz:.0f} Hz")
         parts.append(f"CPU {100 * (cpu - since[1]) / max(wall - since[0], 1e-9):.0f} % of a core")
         parts.append(f"RSS {rss_mb:.0f} MB")
+        if self.frames_dropped:
+            parts.append(f"{self.frames_dropped} frame(s) dropped by viser's cross-thread race so far")
         print(", ".join(parts), flush=True)
         return wall, cpu, rss_mb
 
