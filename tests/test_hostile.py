@@ -113,6 +113,9 @@ def test_every_file_counts_whatever_its_name_and_the_recording_too(lab):
         for k in range(dp.MAX_RUNS + 3):  # upper-case suffixes used to escape the run count
             put(browser, view, f"run{k}.CSV", csv)
         assert len(view.diagnose.runs()) == dp.MAX_RUNS and len(files_of(view)) == dp.MAX_RUNS
+        # a refused upload's temporary file can satisfy put()'s wait before its notice arrives
+        _wait(lambda: len(notices(browser, "File refused")) >= 3, 10.0, "three refusals")
+        time.sleep(0.5)
         assert len(notices(browser, "File refused")) == 3
         for k in range(dp.MAX_SESSION_FILES):  # sidecars used not to count at all
             put(browser, view, f"side{k}.json", side)
