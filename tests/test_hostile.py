@@ -80,7 +80,12 @@ def recording(seconds_ticks: int = 600) -> dict[str, bytes]:
 def test_a_zip_that_lies_about_its_size_is_read_as_a_stream_and_refused(lab):
     bomb = lying_zip(120 << 20)  # 120 MB of zeros in a ~120 kB zip that says 1000 bytes
     assert len(bomb) < 1_000_000
-    with session(lab) as (browser, view):
+    # tracemalloc swaps CPython's raw allocator, which the compiled core's allocations use from the
+    # step threads without the GIL: starting or stopping it while a session steps crashed the test
+    # process (a segmentation fault in CI). The session is out of the loop while it traces.
+    with session(lab) as (browser, view), detached(lab, view):
+        with view.lock:
+            pass  # a tick that had begun before the view left the loop is over
         tracemalloc.start()
         try:
             upload(browser, view, "bomb.zip", bomb)
