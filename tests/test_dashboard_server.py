@@ -293,6 +293,26 @@ def test_a_connection_builds_a_running_session(lab):
         assert view.plot_torque.visible and not view.plot_force.visible and not view.plot_track.visible
 
 
+def test_a_teachers_mystery_seed_in_lesson_5_hides_an_effect_the_lesson_can_show(lab):
+    """Seed 0 hides a delay and seed 7 a leak, which lesson 5's recordings cannot show: inside the
+    lesson the seed moves on to the first that hides one of the lesson's effects; outside it stays."""
+    from lab.sim.mystery import draw_mystery
+
+    with session(lab) as (browser, view):
+        for seed in (0, 7):
+            assert draw_mystery(seed).effect in ("delay", "leakage")
+            view.start_mystery(seed)
+            assert view.engine.settings.mystery_seed == seed  # the free lab: the seed as given
+        five = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 5)
+        view.lesson.open(five)
+        effects = view.lesson.lesson.mystery_effects
+        for seed in (0, 7):
+            view.start_mystery(seed)
+            chosen = view.engine.settings.mystery_seed
+            assert chosen > seed and draw_mystery(chosen).effect in effects, (seed, chosen)
+            assert all(draw_mystery(s).effect not in effects for s in range(seed, chosen))
+
+
 def test_setting_a_handle_fires_its_callback(lab):
     with session(lab) as (browser, view):
         sims = [ch.sim for ch in view.engine.channels]

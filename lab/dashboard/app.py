@@ -38,6 +38,7 @@ from lab.diagnosis.model import plant_known
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
+from lab.sim.mystery import seed_among
 
 STEP_PERIOD_S = 0.005
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
@@ -407,8 +408,10 @@ class SessionView:
         return report_html(settings, runs, self.lessons_available, self.lesson.results, diagnosis, figures)
 
     def start_mystery(self, seed: int) -> None:
-        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one)."""
-        self._changed(mystery_seed=seed)
+        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one);
+        in a lesson that hides only some effects (lesson 5), the first seed from ``seed`` on that hides one."""
+        les = self.lesson.lesson
+        self._changed(mystery_seed=seed_among(seed, les.mystery_effects) if les and les.mystery_effects else seed)
         self.diagnose.mystery_text.content = "*The teacher started a mystery plant: record, diagnose, then reveal.*"
 
     def known_effects(self) -> list[str]:

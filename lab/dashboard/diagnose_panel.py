@@ -22,7 +22,7 @@ import numpy as np
 
 from lab.dashboard.intake import MAX_UPLOAD_BYTES, guard_uploads
 from lab.errors import LabError
-from lab.sim.mystery import draw_mystery, mystery_effects
+from lab.sim.mystery import draw_mystery, mystery_effects, seed_among
 
 MAX_RUNS = 12  #: runs (CSV files) a session holds at once
 MAX_SESSION_FILES = 2 * MAX_RUNS  #: files on disk per session, whatever their names (a run is a CSV + its JSON)
@@ -359,11 +359,7 @@ class DiagnosePanel:
         recordings can show), else among them all."""
         les = self.view.lesson.lesson
         effects = (les.mystery_effects if les else ()) or mystery_effects()
-        rng = random.SystemRandom()
-        seed = rng.randrange(2**31 - 1)
-        while draw_mystery(seed).effect not in effects:
-            seed = rng.randrange(2**31 - 1)
-        self.view.set(mystery_seed=seed)
+        self.view.set(mystery_seed=seed_among(random.SystemRandom().randrange(2**30), effects))
         self.mystery_text.content = "*A hidden effect is in your plants now. Record, diagnose, then reveal.*"
 
     def reveal(self) -> None:

@@ -44,3 +44,14 @@ def draw_mystery(seed: int, effects: tuple[str, ...] | None = None) -> Mystery:
     effect = rng.choice(effects or mystery_effects())
     joint = rng.choice((1, 2, 3))
     return Mystery(seed, effect, joint, EFFECTS[effect].draw(rng, joint))
+
+
+def seed_among(seed: int, effects: tuple[str, ...]) -> int:
+    """The first seed from ``seed`` on whose mystery hides one of ``effects`` (a lesson that hides
+    only the effects its recordings can show takes the teacher's seed, or a random one, this way)."""
+    if not set(effects) & set(mystery_effects()):
+        raise ValueError(f"no mystery plant hides any of {effects}")
+    while draw_mystery(seed).effect not in effects:
+        seed += 1
+    return seed
+
