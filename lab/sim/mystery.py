@@ -54,4 +54,3 @@ def seed_among(seed: int, effects: tuple[str, ...]) -> int:
     while draw_mystery(seed).effect not in effects:
         seed += 1
     return seed
-
