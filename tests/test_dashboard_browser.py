@@ -614,8 +614,14 @@ def _diagnose_mystery(page, server, shots: Path | None) -> str:
 def _follow(page, server, number: int, shots: Path | None = None, seed: int | None = None) -> dict:
     """Open lesson ``number``, apply each step (and the student's tuning), check the objective."""
     les = LESSONS[number]
-    _choose(page, "Lesson", f"{les.number}. {les.title}")
-    page.get_by_text(f"Lesson {les.number}: {les.title}.").wait_for()
+    for attempt in range(3):  # a click into the opening list can miss on a loaded machine: choose again
+        _choose(page, "Lesson", f"{les.number}. {les.title}")
+        try:
+            page.get_by_text(f"Lesson {les.number}: {les.title}.").wait_for(timeout=30_000 if attempt < 2 else 90_000)
+            break
+        except sync_api.TimeoutError:
+            if attempt == 2:
+                raise
     start = dict(_seat(server)["settings"])
     out = {"start": start, "checks": []}
     if number == 5:
@@ -715,13 +721,6 @@ def test_a_fresh_tab_per_lesson_gives_the_same_results(browser, server, number):
         assert all(abs(x - y) <= 0.35 * max(abs(x), abs(y)) + 5.0 for x, y in zip(na, nb, strict=True)), (a, b)
 
 
-@pytest.mark.xfail(
-    reason="intermittent, measured 2026-12-16: in 3 of 4 runs of the whole file one fresh-tab seed (3 or 5) was "
-    "diagnosed 'none' with its mystery seed set and both recordings listed; passes alone (-k lesson5, 2 of 2) and "
-    "headless at every recording time tried (seed 3's earlier 'leakage' was the diagnosis's stride batching, fixed); "
-    "open in issue 14",
-    strict=False,
-)
 def test_lesson5_names_the_hidden_effect_on_the_realistic_plant(browser, server, shots):
     from lab.sim.mystery import draw_mystery
 
