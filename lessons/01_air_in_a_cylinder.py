@@ -10,18 +10,29 @@ from lab.lessons import Lesson, Objective, Step, main
 from lab.model.valve import current_shape
 from lab.params import load_params
 
+#: the objective: at a supply of at most P_MAX_PA, a sine of at least F_MIN_HZ tracked within PEAK_PCT
+P_MAX_PA, F_MIN_HZ, PEAK_PCT = 450e3, 2.0, 10.0
+
 
 def objective(engine):
     s = engine.settings
     errs = engine.torque_errors()
-    if s.mode != "torque_sine" or s.p_supply_pa > 450e3:
-        return False, "Switch to the torque sine and lower the supply to 450 kPa abs or less."
+    if s.mode != "torque_sine" or s.p_supply_pa > P_MAX_PA:
+        return False, f"Switch to the torque sine and lower the supply to {P_MAX_PA / 1e3:g} kPa abs or less."
+    if s.frequency_hz < F_MIN_HZ - 0.05:
+        return False, f"Now ask the valve for more flow: raise the frequency to {F_MIN_HZ:g} Hz (step 3)."
     if "nonlinear" not in errs:
         return False, "Let it run a few seconds first."
     rel = errs["nonlinear"][1] / max(s.amplitude_nm, 1e-9)
-    if rel > 0.10:
-        return False, f"Peak error {100 * rel:.0f} % of the amplitude: the law (17) scales with P_s; is the frequency low (1 Hz)?"
-    return True, f"Still tracking within {100 * rel:.0f} %: the inversion uses the measured supply, so (15) adapts to it."
+    if rel > PEAK_PCT / 100:
+        return False, (
+            f"Peak error {100 * rel:.0f} % of the amplitude: dP/dt in (6) is proportional to the valve's flow, and the "
+            f"largest flow (15) falls with P_s: is the supply near 400 kPa, the frequency near {F_MIN_HZ:g} Hz?"
+        )
+    return True, (
+        f"Tracking within {100 * rel:.0f} % at {s.frequency_hz:g} Hz on {s.p_supply_pa / 1e3:.0f} kPa: the inversion uses "
+        "the measured supply, so (15) adapts to it."
+    )
 
 
 def headless(out: Path):
@@ -101,16 +112,23 @@ LESSON = Lesson(
         Step(
             "The fill surface (15) scales with the supply pressure. Lower the supply (Plant → Supply) to "
             "400 kPa: the valve has less authority, yet the nonlinear law keeps tracking because it inverts "
-            "(15) with the measured P_s.",
+            "(15) with the measured P_s; the proportional law, whose gain knows nothing of P_s, lags further.",
             {"p_supply_pa": 400e3},
         ),
         Step(
-            "Run the script `python lessons/01_air_in_a_cylinder.py --headless --out DIR` for Figs. 2-3 and "
-            "`heldout.png`: each current predicted by surfaces fitted on the other currents, the honest test of a fit.",
-            {},
+            "Ask for twice the flow: at 2 Hz the chamber pressures must change twice as fast, and by (6) dP/dt is "
+            "proportional to the flow u. At 400 kPa the nonlinear law still tracks within a few %; press Check. "
+            "(Outside the browser, `python lessons/01_air_in_a_cylinder.py --headless --out DIR` runs the fill tests "
+            "of Figs. 2-3 and draws `heldout.png`: each current predicted by surfaces fitted on the other currents, "
+            "the honest test of a fit.)",
+            {"frequency_hz": 2.0},
         ),
     ),
-    objective=Objective("With the supply at 450 kPa abs or less, keep the 1 Hz nonlinear peak error below 10 %.", objective),
+    objective=Objective(
+        f"With the supply at {P_MAX_PA / 1e3:g} kPa abs or less, track a {F_MIN_HZ:g} Hz sine with the nonlinear law's "
+        f"peak error below {PEAK_PCT:g} %.",
+        objective,
+    ),
     questions=(
         "Why is the start of a fill choked, and at what chamber pressure does it stop being choked in (14)?",
         "Why does the fitted fill flow fall to zero at P_s with a finite slope, when (14)'s does not?",

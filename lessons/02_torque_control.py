@@ -9,6 +9,9 @@ import numpy as np
 
 from lab.lessons import Lesson, Objective, Step, main
 
+#: the objective's nonlinear peak error at 5 Hz [% of the amplitude]: the paper's K = 40/s gives about 15 %
+TARGET_PCT = 12.0
+
 
 def objective(engine):
     s = engine.settings
@@ -20,11 +23,13 @@ def objective(engine):
     if "nonlinear" not in errs:
         return False, "Let it run a few seconds first."
     rel = errs["nonlinear"][1] / max(s.amplitude_nm, 1e-9)
-    if rel >= 0.20:
-        return False, f"Nonlinear peak error {100 * rel:.0f} % of the amplitude: what does K do in (18)?"
+    if rel >= TARGET_PCT / 100:
+        return False, (
+            f"Nonlinear peak error {100 * rel:.0f} % of the amplitude (target < {TARGET_PCT:g} %): what does K do in (18)?"
+        )
     return (
         True,
-        f"Nonlinear peak error {100 * rel:.0f} % < 20 %; the proportional law is at {100 * errs['proportional'][1] / s.amplitude_nm:.0f} %.",
+        f"Nonlinear peak error {100 * rel:.0f} % < {TARGET_PCT:g} %; the proportional law is at {100 * errs['proportional'][1] / s.amplitude_nm:.0f} %.",
     )
 
 
@@ -67,7 +72,8 @@ LESSON = Lesson(
         ),
         Step(
             "Now 5 Hz: the proportional law (red) lags the desired torque (dashed) by tens of degrees; the nonlinear "
-            "law's error grows to about 15 %. The plot shows the last three periods; drag across it to zoom in on a peak.",
+            "law's error grows to about 15 %, as in the paper's Fig. 4: not yet the objective. The plot shows the last "
+            "three periods; drag across it to zoom in on a peak.",
             {"frequency_hz": 5.0},
         ),
         Step(
@@ -83,7 +89,9 @@ LESSON = Lesson(
         ),
     ),
     objective=Objective(
-        "At 5 Hz with the realistic valve, bring the nonlinear law's peak error below 20 % of the amplitude.", objective
+        f"At 5 Hz with the realistic valve, bring the nonlinear law's peak error below {TARGET_PCT:g} % of the amplitude "
+        "(the paper's K = 40/s gives about 15 %).",
+        objective,
     ),
     questions=(
         "Why is the proportional law's best gain set at the stroke ends and not at mid-stroke?",

@@ -59,11 +59,12 @@ LESSON = Lesson(
             "The tip circles on the table pressing 50 N. Arrows at the tip: command (black), sensor (blue), estimate (orange).",
             {"mode": "hybrid_force", "force_n": 50.0},
         ),
-        Step(
-            "Press 220 N: chamber pressures approach the supply and atmosphere; the shoulder uses most of its capacity.",
-            {"force_n": 220.0},
-        ),
         Step("Turn friction off: the estimate's lap-periodic error shrinks — it was J⁻ᵀ τ_f.", {"friction": False}),
+        Step(
+            "Seal friction back on, and press 220 N: chamber pressures approach the supply and atmosphere; the "
+            "shoulder uses most of its capacity. Press Check.",
+            {"force_n": 220.0, "friction": True},
+        ),
     ),
     objective=Objective(
         "Press 200 N or more with the sensor within 10 % of the command and the estimate within 15 N of the sensor.", objective

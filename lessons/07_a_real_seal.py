@@ -94,15 +94,18 @@ LESSON = Lesson(
     steps=(
         Step(
             "At constant gauge pressure p the rod force is F = A_eff p + F_f(v, p), with the seal law "
-            "F_f = [F_C + μ_L|A p| + (F_S − F_C) e^{−(v/v_s)²}] tanh(v/v_ε) + b v. Run "
-            "`python -m lab real-data friction ../shared/data/evazillen/friction/*.csv --holdout-bar 7 --out DIR` "
-            "and open DIR/friction.html: the hysteresis loops, measured and predicted at 7 bar.",
-            {},
+            "F_f = [F_C + μ_L|A p| + (F_S − F_C) e^{−(v/v_s)²}] tanh(v/v_ε) + b v. The lesson starts with frictionless "
+            "seals: the force estimate from the pressures (orange) sits on the sensor (blue). This step gives the arm's "
+            "seals the same law (seal friction on) on a light 50 N press: the estimate now wanders from the sensor by a "
+            "few N, J⁻ᵀ τ_f. (Outside the browser, `python -m lab real-data friction "
+            "../shared/data/evazillen/friction/*.csv --holdout-bar 7 --out DIR` fits the law to measured cylinders; "
+            "DIR/friction.html shows the hysteresis loops, measured and predicted at 7 bar.)",
+            {"mode": "hybrid_force", "force_n": 50.0, "friction": True},
         ),
         Step(
             "Constant Coulomb friction misses the 7 bar loops by 2.6-3.9 N; adding the pressure term μ_L|A p| "
-            "removes 95-100 % of that gap. The arm's seals are modelled the same way: press hard and watch the "
-            "force estimate, which carries J⁻ᵀ τ_f.",
+            "removes 95-100 % of that gap. Press hard, where the chamber pressures run near P_s and P_atm, and "
+            "watch the force estimate, which carries J⁻ᵀ τ_f.",
             {"mode": "hybrid_force", "force_n": 220.0, "friction": True},
         ),
     ),
@@ -116,7 +119,7 @@ LESSON = Lesson(
         "Scaled to 76.2 mm these seals give 30-60 % of MODEL.md's τ_C: which is closer to the real arm, and why?",
     ),
     headless=headless,
-    baseline={"mode": "hybrid_force", "force_n": 220.0},
+    baseline={"mode": "hybrid_force", "force_n": 220.0, "friction": False},  # frictionless seals: step 1 adds them
 )
 
 if __name__ == "__main__":

@@ -83,6 +83,14 @@ def test_the_teacher_page_needs_the_token(teacher):
     assert Teacher(SimpleNamespace(seats=list), "127.0.0.1", 0).token != t.token  # drawn afresh
 
 
+def test_the_teacher_page_numbers_the_seats_from_1(teacher):
+    t, _ = teacher  # viser's client ids 0 and 1
+    page = _get(t.url("127.0.0.1"))[1]
+    assert re.findall(r"<tr><td>(\d+)</td>", page) == ["1", "2"]
+    body = _get(t.url("127.0.0.1").replace("/teacher?", "/teacher/seats.json?"))[1]
+    assert [s["seat"] for s in json.loads(body)] == [1, 2]
+
+
 def test_notice_and_mystery_reach_every_seat_only_with_the_token(teacher):
     t, seats = teacher
     assert _post(t, "notice", token="wrong", message="hi") == 403

@@ -8,7 +8,7 @@ import pytest
 
 from lab.dashboard.engine import Engine
 from lab.dashboard.settings import Settings
-from lab.lessons import LESSONS_DIR, discover_lessons
+from lab.lessons import LESSONS_DIR, Step, discover_lessons
 
 ROOT = Path(__file__).resolve().parents[1]
 LESSON_FILES = sorted(LESSONS_DIR.glob("[0-9][0-9]_*.py"))
@@ -44,6 +44,10 @@ def test_torque_lesson_objective_fails_then_passes():
     ok, feedback = les.objective.check(engine)
     assert not ok and "5 Hz" in feedback
     engine.update(frequency_hz=5.0)
+    engine.advance(1500)
+    ok, feedback = les.objective.check(engine)
+    assert not ok and "target < 12 %" in feedback, feedback  # the paper's K = 40/s: about 15 %
+    engine.update(k_tau_per_s=80.0)  # the student's tuning (step 4): the error decays twice as fast
     engine.advance(1500)
     ok, feedback = les.objective.check(engine)
     assert ok, feedback
@@ -87,12 +91,17 @@ def test_every_lesson_starts_from_complete_settings():
 @pytest.mark.parametrize("number", sorted(SIM_S))
 def test_a_lessons_steps_lead_to_its_objective_whatever_came_before(number):
     """Lesson ``number`` after a tab left every setting elsewhere: its baseline, then its steps
-    (and lesson 6's tuning), and the objective passes; no step undoes the objective."""
+    (and lesson 6's tuning), and the objective passes; no step undoes the objective. Without
+    tuning, the objective is not met before the last step: the steps are what gets there."""
     les = _lesson(number)
     engine = Engine(Settings(mode="hybrid_force", p_supply_pa=4.0e5, friction=False, valve_dynamics=False, k_tau_per_s=5.0))
     engine.update(**les.start())
     engine.rebuild()
     tuning = TUNING.get(number, [])
+    if not tuning:
+        engine.advance(int(SIM_S[number] * engine.rate_hz))
+        ok, feedback = les.objective.check(engine)
+        assert not ok, (number, "met at the lesson's start", feedback)
     for k, step in enumerate(les.steps):
         engine.update(**step.settings)
         if k < len(tuning):
@@ -100,6 +109,10 @@ def test_a_lessons_steps_lead_to_its_objective_whatever_came_before(number):
             engine.advance(int(SIM_S[number] * engine.rate_hz))
             ok, feedback = les.objective.check(engine)
             assert ok, (number, k, feedback)
+        elif k < len(les.steps) - 1:
+            engine.advance(int(SIM_S[number] * engine.rate_hz))
+            ok, feedback = les.objective.check(engine)
+            assert not ok, (number, f"met after step {k + 1} of {len(les.steps)}", feedback)
     engine.advance(int(SIM_S[number] * engine.rate_hz))
     ok, feedback = les.objective.check(engine)
     assert ok, (number, feedback)
@@ -155,3 +168,103 @@ def test_a_mystery_started_in_lesson_5_hides_an_effect_its_recordings_show():
     drawn = {draw_mystery(s).effect for s in seeds}
     assert drawn <= set(les.mystery_effects) and len(drawn) >= 3, drawn
     assert "leakage" not in les.mystery_effects
+
+
+# --- the lesson panel's buttons, without a browser: a stand-in for viser's GUI ---
+
+
+class _Handle:
+    def __init__(self, label: str = "", **kw) -> None:
+        self.label, self.value, self.content = label, kw.get("initial_value"), ""
+        self.visible, self.disabled, self.callbacks = True, kw.get("disabled", False), []
+
+    def on_click(self, fn):
+        self.callbacks.append(fn)
+
+    on_update = on_click
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+class _Gui:
+    def __init__(self) -> None:
+        self.handles: dict[str, _Handle] = {}
+
+    def _add(self, label="", *args, **kw):
+        handle = _Handle(label, **kw)
+        self.handles.setdefault(label, handle)
+        return handle
+
+    add_dropdown = add_button = add_folder = _add
+
+    def add_markdown(self, content=""):
+        return _Handle()
+
+
+def _panel(lessons):
+    from threading import Lock
+    from types import SimpleNamespace
+
+    from lab.dashboard.lesson_panel import LessonPanel
+
+    applied = []
+    gui = _Gui()
+    view = SimpleNamespace(
+        client=SimpleNamespace(gui=gui, add_notification=lambda *a, **k: None),
+        restart=lambda settings, mystery_seed: applied.append(("restart", settings)),
+        apply=lambda settings: applied.append(("apply", settings)),
+        lock=Lock(),
+        engine=None,
+    )
+    return LessonPanel(view, lessons), gui.handles, applied
+
+
+def _press(handles, name):
+    assert not handles[name].disabled, f"{name} is disabled"
+    for fn in handles[name].callbacks:
+        fn(None)
+
+
+def test_previous_is_disabled_on_the_first_step_and_next_on_the_last():
+    les = _lesson(2)
+    panel, buttons, _ = _panel([les])
+    assert set(buttons) >= {"Previous", "Apply this step", "Next", "Check my objective"}
+    panel.open(0)
+    assert buttons["Previous"].disabled and not buttons["Next"].disabled
+    for k in range(1, len(les.steps)):
+        _press(buttons, "Next")
+        assert panel.step == k and not buttons["Previous"].disabled
+        assert buttons["Next"].disabled == (k == len(les.steps) - 1)
+    assert "Step 4 of 4." in panel.step_text.content
+    _press(buttons, "Apply this step")
+    assert panel.feedback.content.startswith("*Step 4 of lesson 2 applied: K_P")
+    _press(buttons, "Previous")
+    assert panel.step == len(les.steps) - 2 and not buttons["Next"].disabled
+
+
+def test_a_step_without_settings_says_so_and_applies_nothing():
+    """A step without settings (lesson 5's "press Diagnose") does not claim "applied: nothing"."""
+    from dataclasses import replace
+
+    les = _lesson(1)
+    reading = replace(les, steps=(*les.steps, Step("Read the paper's section 4.4.")))
+    panel, buttons, applied = _panel([reading])
+    panel.open(0)
+    for _ in range(len(les.steps)):
+        _press(buttons, "Next")
+    assert buttons["Apply this step"].disabled and "Nothing to apply: this step changes no setting" in panel.step_text.content
+    panel.button("Apply this step")  # a page can still send the click
+    assert [a for a, _ in applied] == ["restart"] and "applied" not in panel.feedback.content
+    assert "changes no setting" in panel.feedback.content
+
+
+def test_no_shipped_step_is_only_a_terminal_command():
+    """A step in the browser does something there: a step that sets nothing (lesson 5's "press
+    Diagnose") asks for something on the page, never only a command to run in a terminal."""
+    for les in discover_lessons():
+        for k, step in enumerate(les.steps, start=1):
+            assert step.settings or "python " not in step.text, f"lesson {les.number} step {k}: a terminal step"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import shutil
 
 import numpy as np
@@ -371,3 +372,11 @@ def test_swapped_columns_in_the_held_out_file_warn(tmp_path):
     assert doc["warnings"] and doc["seals"]["Tiny"]["warnings"]
     assert any("Tiny_3bar.csv" in w for w in doc["warnings"])
     assert "Warnings: the inputs look wrong" in (out / "friction.html").read_text()
+
+
+def test_every_column_of_the_report_has_a_header(shipped):
+    """Issue 14: the ranking table's third column (the model in words) had a blank header."""
+    page = shipped[3]
+    headers = re.findall(r"<th>(.*?)</th>", page)
+    assert headers and all(h.strip() for h in headers), [h for h in headers if not h.strip()]
+    assert "<th>model</th><th>terms</th>" in page

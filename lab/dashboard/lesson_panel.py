@@ -2,8 +2,9 @@
 
 Opening a lesson applies its complete baseline (:meth:`lab.lessons.Lesson.start`) and restarts
 the run, so a lesson gives the same results whatever was done before it in the tab; "Reset"
-returns to it. Every check is kept (:attr:`LessonPanel.results`) for the teacher's view and the
-lab report.
+returns to it. "Previous" is disabled on a lesson's first step and "Next" on its last; a step
+without settings (read, or press a button elsewhere) has "Apply this step" disabled and says so.
+Every check is kept (:attr:`LessonPanel.results`) for the teacher's view and the lab report.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import asdict, dataclass
 from lab.dashboard.settings import complete, describe
 
 FREE_LAB = "— free lab (no lesson) —"
+STEP_BUTTONS = ("Previous", "Apply this step", "Next")
 
 
 @dataclass
@@ -49,8 +51,10 @@ class LessonPanel:
         self.pick.on_update(lambda _: self._picked(names.index(self.pick.value) - 1 if self.pick.value != FREE_LAB else None))
         self.objective = gui.add_markdown("")
         self.step_text = gui.add_markdown("")
-        self.buttons = gui.add_button_group("Step", ("Previous", "Apply this step", "Next"))
-        self.buttons.on_click(lambda ev: self.button(ev.target.value))
+        # three buttons, not a button group: viser cannot disable one button of a group
+        self.buttons = {name: gui.add_button(name) for name in STEP_BUTTONS}
+        for name, handle in self.buttons.items():
+            handle.on_click(lambda _, name=name: self.button(name))
         self.check_button = gui.add_button("Check my objective", color="green")
         self.check_button.on_click(lambda _: self.check())
         self.feedback = gui.add_markdown("")
@@ -113,11 +117,13 @@ class LessonPanel:
         self._show()
 
     def apply(self) -> None:
-        """Apply the current step's settings and say what changed."""
+        """Apply the current step's settings and say what changed (a step without settings changes nothing)."""
         les = self.lesson
         settings = les.steps[self.step].settings
-        if settings:
-            self.view.apply(settings)
+        if not settings:
+            self.feedback.content = f"*Step {self.step + 1} of lesson {les.number} changes no setting: do what its text says.*"
+            return
+        self.view.apply(settings)
         self.feedback.content = f"*Step {self.step + 1} of lesson {les.number} applied: {describe(settings)}.*"
         self.view.client.add_notification(
             f"Step {self.step + 1} applied", describe(settings), color="blue", auto_close_seconds=3.0
@@ -145,14 +151,20 @@ class LessonPanel:
 
     def _show(self) -> None:
         les = self.lesson
-        for handle in (self.objective, self.step_text, self.buttons, self.check_button, self.feedback, self.about):
+        for handle in (self.objective, self.step_text, *self.buttons.values(), self.check_button, self.feedback, self.about):
             handle.visible = les is not None
         if les is None:
             return
         st = les.steps[self.step]
-        self.objective.content = f"**Lesson {les.number}: {les.title}.** Objective: {les.objective.text}"
-        self.step_text.content = (
-            f"**Step {self.step + 1} of {len(les.steps)}.** {st.text}\n\n*Apply this step sets: {describe(st.settings)}.*"
+        self.buttons["Previous"].disabled = self.step == 0
+        self.buttons["Next"].disabled = self.step == len(les.steps) - 1
+        self.buttons["Apply this step"].disabled = not st.settings
+        sets = (
+            f"Apply this step sets: {describe(st.settings)}"
+            if st.settings
+            else "Nothing to apply: this step changes no setting, do what it says"
         )
+        self.objective.content = f"**Lesson {les.number}: {les.title}.** Objective: {les.objective.text}"
+        self.step_text.content = f"**Step {self.step + 1} of {len(les.steps)}.** {st.text}\n\n*{sets}.*"
         self.page.content = les.markdown()
         self.feedback.content = ""

@@ -77,7 +77,7 @@ class Teacher:
             ratio = self._ratio.get(cid)
             out.append(
                 {
-                    "seat": cid,
+                    "seat": cid + 1,  # viser numbers its clients from 0, a class its seats from 1
                     **summary,
                     "challenge": scores,
                     "mode": view.engine.settings.mode,

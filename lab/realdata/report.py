@@ -266,12 +266,12 @@ def friction_html(analyses: list[ff.SealAnalysis], doc: dict) -> str:
 {f"<h3>Warnings: the inputs look wrong</h3><ul class=warn>{warnings}</ul>" if warnings else ""}
 <p>Bore: {"unknown" if a.bore_mm is None else f"{a.bore_mm:g} mm"} ({e(a.bore_source)}); fitted effective area
 {area["fitted_m2"] * 1e6:.2f} mm²{ratio}.</p>
-<table><tr><th>rank</th><th>model</th><th></th><th>held-out RMS [N]</th><th>fit RMS [N]</th><th>A<sub>eff</sub> [mm²]</th>
+<table><tr><th>rank</th><th>model</th><th>terms</th><th>held-out RMS [N]</th><th>fit RMS [N]</th><th>A<sub>eff</sub> [mm²]</th>
 <th>F<sub>C</sub> [N]</th><th>F<sub>S</sub> [N]</th><th>v<sub>s</sub> [mm/s]</th><th>b [N·s/m]</th><th>μ<sub>L</sub></th>
 <th>v<sub>eps</sub> [mm/s]</th></tr>{rows}</table>
 <p>95 % intervals of the best model's and Coulomb friction's parameters ({e(doc["method"]["ci95"])}); "n.i." in the
 table above marks a parameter the data cannot determine (its value there is one of many that fit as well):</p>
-<table><tr><th>model</th><th>parameter</th><th>value (SI)</th><th>95 % interval</th><th></th></tr>{intervals}</table>
+<table><tr><th>model</th><th>parameter</th><th>value (SI)</th><th>95 % interval</th><th>note</th></tr>{intervals}</table>
 {f"<ul>{flags}</ul>" if flags else ""}
 <p>Each effect added alone to Coulomb friction (held-out RMS of Coulomb minus that of Coulomb + the effect):</p>
 <table><tr><th>effect</th><th>meaning</th><th>reduction [N]</th></tr>{effects}</table>
