@@ -97,7 +97,7 @@ def main(lesson: Lesson, argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not args.headless:
         print(lesson.markdown())
-        print("Open it in the dashboard (python server.py, tab Lessons), or run with --headless --out DIR.")
+        print("Open it in the dashboard (python server.py, the Lesson box above the plots), or run with --headless --out DIR.")
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     results = lesson.headless(args.out)

@@ -268,3 +268,11 @@ def test_no_shipped_step_is_only_a_terminal_command():
     for les in discover_lessons():
         for k, step in enumerate(les.steps, start=1):
             assert step.settings or "python " not in step.text, f"lesson {les.number} step {k}: a terminal step"
+
+
+def test_a_lesson_script_without_headless_points_to_the_lesson_box(capsys):
+    from lab.lessons import main
+
+    assert main(_lesson(1), []) == 0
+    text = capsys.readouterr().out
+    assert "### Lesson 1: Air in a cylinder" in text and "the Lesson box" in text and "tab Lessons" not in text
