@@ -16,8 +16,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n
+from lab.control.hybrid import HybridForce, HybridGains, estimate_tip_force_n, pressure_force_estimate
 from lab.control.references import TableCircle
+from lab.control.torque import VELOCITY_STATE
 from lab.model.actuator import torque_nm
 from lab.model.arm import ArmModel
 from lab.params import load_params
@@ -211,3 +212,24 @@ def test_bench_tracks_the_circle(bench_run, arm):
     assert float(np.sqrt(np.mean(xy**2))) < 0.03
     # the tip stays on the table: the penetration is F / k_e, well under a millimetre
     assert np.max(np.abs(tip[:, 2])) < 1e-3
+
+
+def test_the_compiled_estimate_equals_pinocchios_at_random_states(arm):
+    """F_hat = J^-T (tau - C qd - G) of the compiled core against Pinocchio's J, C qd + G and
+    numpy's solve, at random elbow-up states and torques; the dashboard's per-row form (encoder
+    velocity + r A (P_a - P_b)) gives the same as the two steps done by hand."""
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q = np.array(ELBOW_UP) + rng.uniform(-0.4, 0.4, 3)
+        qd, tau = rng.uniform(-1.5, 1.5, 3), rng.uniform(-30.0, 30.0, 3)
+        oracle = np.linalg.solve(arm.tip_jacobian(q).T, tau - arm.nonlinear_effects(q, qd))
+        np.testing.assert_allclose(estimate_tip_force_n(arm, q, qd, tau), oracle, rtol=1e-9, atol=1e-9)
+    params = load_params()
+    ra = np.array([c.pulley_radius_m * c.area_m2 for c in params.cylinders])
+    velocity, est = np.zeros(VELOCITY_STATE), np.zeros(3)
+    q0, q1 = np.array(ELBOW_UP), np.array(ELBOW_UP) + [0.002, -0.001, 0.003]
+    pa, pb = rng.uniform(2e5, 7e5, 3), rng.uniform(2e5, 7e5, 3)
+    pressure_force_estimate(arm.coefficients, ra, velocity, 0.0, q0, pa, pb, est)
+    pressure_force_estimate(arm.coefficients, ra, velocity, 0.002, q1, pa, pb, est)
+    by_hand = estimate_tip_force_n(arm, q1, (q1 - q0) / 0.002, ra * (pa - pb))
+    np.testing.assert_allclose(est, by_hand, rtol=1e-9, atol=1e-9)

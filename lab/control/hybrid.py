@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.control.torque import encoder_velocity
 from lab.jit import kernel
 from lab.model.arm import ArmModel
 from lab.model.rigid_body import dynamics_terms, matvec, solve, tip_bias_acceleration, tip_kinematics
@@ -67,8 +68,36 @@ class HybridForce:
         return out
 
 
+@kernel
+def tip_force_estimate(rb, q, qd, tau_hat, out):
+    """F_hat = J^-T (tau_hat - C qd - G) [N] into ``out`` (compiled; see :func:`estimate_tip_force_n`)."""
+    pos, jac, jac_t = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3))
+    mass, bias, rhs = np.zeros((3, 3)), np.zeros(3), np.zeros(3)
+    tip_kinematics(rb, q, pos, jac)
+    dynamics_terms(rb, q, qd, mass, bias)
+    for r in range(3):
+        rhs[r] = tau_hat[r] - bias[r]
+        for c in range(3):
+            jac_t[r, c] = jac[c, r]
+    solve(jac_t, rhs, out)
+
+
+@kernel
+def pressure_force_estimate(rb, ra, velocity, t, q, pa, pb, out):
+    """One logged row's tip force estimate [N] into ``out``: qd by the encoders' backward
+    difference (``velocity``: its state), tau_hat = r A (P_a - P_b) (``ra``: r A per joint [m^3])."""
+    qd, tau = np.zeros(3), np.zeros(3)
+    encoder_velocity(velocity, t, q, qd)
+    for j in range(3):
+        tau[j] = ra[j] * (pa[j] - pb[j])
+    tip_force_estimate(rb, q, qd, tau, out)
+
+
 def estimate_tip_force_n(arm: ArmModel, q, qd, tau_hat_nm) -> np.ndarray:
     """F_hat = J^-T (tau_hat - C qd - G): the force the tip exerts on the environment [N],
     base frame, from the pressure torques tau_hat = r A (P_a - P_b) (MODEL.md §5.6, without
     the M qdd term, whose acceleration estimate would be noisy)."""
-    return np.linalg.solve(arm.tip_jacobian(q).T, np.asarray(tau_hat_nm) - arm.nonlinear_effects(q, qd))
+    out = np.zeros(3)
+    f = np.asarray
+    tip_force_estimate(arm.coefficients, f(q, dtype=float), f(qd, dtype=float), f(tau_hat_nm, dtype=float), out)
+    return out

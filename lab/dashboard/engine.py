@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.control.hybrid import estimate_tip_force_n
-from lab.control.torque import EncoderVelocity, measured_torque_nm
+from lab.control.hybrid import pressure_force_estimate
+from lab.control.torque import VELOCITY_STATE, measured_torque_nm
 from lab.dashboard.ring import Ring
 from lab.dashboard.settings import RANGES, REBUILD, Settings, checked
 from lab.logs import write_run
@@ -45,6 +45,8 @@ ERROR_WINDOW_S = 2.0  #: running RMS / peak errors over this window [s]
 #: tick instead of ~20), the step chosen for the force slider's top
 TABLE_SLIP_M_S = 0.02
 ENDLESS_LAPS = 1e6
+#: the encoder angles and the chamber pressures in a logged row (MEASURED_COLUMNS)
+Q, PA, PB = (slice(MEASURED_COLUMNS.index(f"{n}1"), MEASURED_COLUMNS.index(f"{n}1") + 3) for n in ("q", "pa", "pb"))
 
 
 class Channel:
@@ -173,23 +175,17 @@ class Engine:
         self.channels = [Channel(name, self._setup(ps, self.experiment_settings(name)), ps, s.seed) for name in names]
         if s.mode == "hybrid_force":
             ch = self.channels[0]
-            velocity = EncoderVelocity()  # the display's own, from the displayed encoder angles
+            rb, ra = self.arm.coefficients, np.array([c.pulley_radius_m * c.area_m2 for c in self.params.cylinders])
+            velocity = np.zeros(VELOCITY_STATE)  # the display's own, from the displayed encoder angles
 
             def derived(row):
-                ch.last_estimate = self._estimate_n(ch, row, velocity.update(row[0], row[1:4]))
-                return float(ch.last_estimate[2])
+                """The pressure-based tip force on the table [N] (§5.6) from one logged row (compiled)."""
+                est = np.zeros(3)
+                pressure_force_estimate(rb, ra, velocity, row[0], row[Q], row[PA], row[PB], est)
+                ch.last_estimate = est
+                return float(est[2])
 
             ch.derived = derived
-
-    def _estimate_n(self, ch: Channel, row, qd) -> np.ndarray:
-        """The pressure-based tip force on the table [N] (§5.6) from one logged row."""
-        ix = ch.index
-        q = [row[ix[f"q{j}"]] for j in (1, 2, 3)]
-        tau = [
-            c.pulley_radius_m * c.area_m2 * (row[ix[f"pa{j + 1}"]] - row[ix[f"pb{j + 1}"]])
-            for j, c in enumerate(self.params.cylinders)
-        ]
-        return estimate_tip_force_n(self.arm, q, qd, tau)
 
     # --- live changes -----------------------------------------------------------------------
 
