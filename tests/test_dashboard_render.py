@@ -104,6 +104,20 @@ def test_joint_rotations_set_directly_equal_yourdfpy_forward_kinematics(scene_se
             assert np.allclose(f.position, p, atol=1e-9), name  # positions never change with q
 
 
+def test_a_joint_at_its_last_angle_is_not_posed_again(scene_server):
+    urdf = yourdfpy.URDF.load(DEFAULT_URDF)
+    vu = ViserUrdf(scene_server, urdf, root_node_name="/arm_still")
+    poser = JointPoser(vu, urdf)
+    frames = [dict(zip(urdf.joint_map, vu._joint_frames))[n] for n in urdf.actuated_joint_names]
+    poser.set([0.1, 0.2, 0.3])
+    marker = (1.0, 0.0, 0.0, 0.0)
+    for f in frames:
+        f.wxyz = marker
+    poser.set([0.1, 0.2, 0.5])  # joints 1 and 2 as last set: left alone; joint 3 moved: posed
+    assert [tuple(f.wxyz) for f in frames[:2]] == [marker, marker]
+    assert tuple(frames[2].wxyz) != marker
+
+
 def test_the_bars_are_one_mesh_scaled_by_pressure(scene_server):
     bars = PressureBars(scene_server.scene, "/test_bars")
     p = np.array([101325.0, 790825.0, 446075.0, 200000.0, 50000.0, 900000.0])

@@ -66,11 +66,18 @@ class JointPoser:
             axis = axis / np.linalg.norm(axis)
             wxyz0 = tuple(float(v) for v in viser.transforms.SO3.from_matrix(origin[:3, :3]).wxyz)
             self._joints.append((frames[name], wxyz0, tuple(float(v) for v in axis)))
+        self._last = [math.nan] * len(self._joints)  #: the angles last set [rad] (NaN: not yet)
 
     def set(self, q) -> None:
-        for (frame, wxyz0, (ax, ay, az)), qj in zip(self._joints, q):
-            s = math.sin(0.5 * float(qj))
-            frame.wxyz = _quat_mul(wxyz0, (math.cos(0.5 * float(qj)), s * ax, s * ay, s * az))
+        """Pose the joints at ``q`` [rad]; a joint at the angle it was last set to is not touched
+        (viser's own check of an unchanged pose, ``np.allclose``, cost more than the pose)."""
+        for k, ((frame, wxyz0, (ax, ay, az)), qj) in enumerate(zip(self._joints, q)):
+            qj = float(qj)
+            if qj == self._last[k]:
+                continue
+            self._last[k] = qj
+            s = math.sin(0.5 * qj)
+            frame.wxyz = _quat_mul(wxyz0, (math.cos(0.5 * qj), s * ax, s * ay, s * az))
 
 
 def _box(side_m: float) -> tuple[np.ndarray, np.ndarray]:
