@@ -40,7 +40,10 @@ from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 from lab.sim.mystery import seed_among
 
-STEP_PERIOD_S = 0.005
+#: A pass steps every session by the wall time since the last (10 ticks at 500 Hz): each step has a fixed
+#: cost in Python around the compiled ticks (about 30 us), paid 50 times a second instead of 200, and
+#: the pages, drawn at 30 Hz at most, still see a new state every frame.
+STEP_PERIOD_S = 0.02
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
 STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
 GIL_SWITCH_S = 0.0005  #: Python's GIL switch interval while the lab runs [s] (sys.setswitchinterval)
