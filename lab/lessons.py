@@ -71,6 +71,22 @@ class Lesson:
         )
 
 
+#: a torque-sine objective judges the peak error as a share of the amplitude: below this there is none [N m]
+MIN_AMPLITUDE_NM = 1.0
+
+
+def torque_peak_pct(engine, law: str = "nonlinear") -> tuple[float | None, str]:
+    """``law``'s peak torque error over the last 2 s [% of the sine's amplitude], or None and what the
+    student should do first (give the sine an amplitude, let it run)."""
+    s = engine.settings
+    if s.amplitude_nm < MIN_AMPLITUDE_NM:
+        return None, f"Give the sine an amplitude of {MIN_AMPLITUDE_NM:g} N·m or more: the error is a share of it."
+    errs = engine.torque_errors()
+    if law not in errs:
+        return None, "Let it run a few seconds first."
+    return 100.0 * errs[law][1] / s.amplitude_nm, ""
+
+
 def load_lesson(path: Path) -> Lesson:
     """Import one lesson file and return its ``LESSON``; errors name the file."""
     spec = importlib.util.spec_from_file_location(f"lesson_{path.stem}", path)

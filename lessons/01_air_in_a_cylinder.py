@@ -6,7 +6,7 @@ import math
 import sys
 from pathlib import Path
 
-from lab.lessons import Lesson, Objective, Step, main
+from lab.lessons import Lesson, Objective, Step, main, torque_peak_pct
 from lab.model.valve import current_shape
 from lab.params import load_params
 
@@ -16,21 +16,20 @@ P_MAX_PA, F_MIN_HZ, PEAK_PCT = 450e3, 2.0, 10.0
 
 def objective(engine):
     s = engine.settings
-    errs = engine.torque_errors()
     if s.mode != "torque_sine" or s.p_supply_pa > P_MAX_PA:
         return False, f"Switch to the torque sine and lower the supply to {P_MAX_PA / 1e3:g} kPa abs or less."
     if s.frequency_hz < F_MIN_HZ - 0.05:
         return False, f"Now ask the valve for more flow: raise the frequency to {F_MIN_HZ:g} Hz (step 3)."
-    if "nonlinear" not in errs:
-        return False, "Let it run a few seconds first."
-    rel = errs["nonlinear"][1] / max(s.amplitude_nm, 1e-9)
-    if rel > PEAK_PCT / 100:
+    pct, first = torque_peak_pct(engine)
+    if pct is None:
+        return False, first
+    if pct > PEAK_PCT:
         return False, (
-            f"Peak error {100 * rel:.0f} % of the amplitude: dP/dt in (6) is proportional to the valve's flow, and the "
+            f"Peak error {pct:.0f} % of the amplitude: dP/dt in (6) is proportional to the valve's flow, and the "
             f"largest flow (15) falls with P_s: is the supply near 400 kPa, the frequency near {F_MIN_HZ:g} Hz?"
         )
     return True, (
-        f"Tracking within {100 * rel:.0f} % at {s.frequency_hz:g} Hz on {s.p_supply_pa / 1e3:.0f} kPa: the inversion uses "
+        f"Tracking within {pct:.0f} % at {s.frequency_hz:g} Hz on {s.p_supply_pa / 1e3:.0f} kPa: the inversion uses "
         "the measured supply, so (15) adapts to it."
     )
 

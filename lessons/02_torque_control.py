@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.lessons import Lesson, Objective, Step, main
+from lab.lessons import Lesson, Objective, Step, main, torque_peak_pct
 
 #: the objective's nonlinear peak error at 5 Hz [% of the amplitude]: the paper's K = 40/s gives about 15 %
 TARGET_PCT = 12.0
@@ -19,17 +19,14 @@ def objective(engine):
         return False, "Run the torque sine at 5 Hz (preset 'Fig. 4 at 5 Hz')."
     if not (s.valve_dynamics and s.driver_limit_ma == 10.0):
         return False, "Keep the realistic valve: valve dynamics on and the driver limit at 10 mA."
-    errs = engine.torque_errors()
-    if "nonlinear" not in errs:
-        return False, "Let it run a few seconds first."
-    rel = errs["nonlinear"][1] / max(s.amplitude_nm, 1e-9)
-    if rel >= TARGET_PCT / 100:
-        return False, (
-            f"Nonlinear peak error {100 * rel:.0f} % of the amplitude (target < {TARGET_PCT:g} %): what does K do in (18)?"
-        )
+    pct, first = torque_peak_pct(engine)
+    if pct is None:
+        return False, first
+    if pct >= TARGET_PCT:
+        return False, f"Nonlinear peak error {pct:.0f} % of the amplitude (target < {TARGET_PCT:g} %): what does K do in (18)?"
     return (
         True,
-        f"Nonlinear peak error {100 * rel:.0f} % < {TARGET_PCT:g} %; the proportional law is at {100 * errs['proportional'][1] / s.amplitude_nm:.0f} %.",
+        f"Nonlinear peak error {pct:.0f} % < {TARGET_PCT:g} %; the proportional law is at {torque_peak_pct(engine, 'proportional')[0]:.0f} %.",
     )
 
 

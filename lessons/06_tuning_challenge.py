@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.lessons import Lesson, Objective, Step, main
+from lab.lessons import Lesson, Objective, Step, main, torque_peak_pct
 
 TORQUE_TARGET_PCT = 10.0  #: nonlinear peak error at 5 Hz, % of the amplitude
 TRACK_TARGET_DEG = 1.0  #: RMS tracking error on every joint
@@ -35,8 +35,9 @@ def objective(engine):
     if s.mode == "torque_sine":
         if s.frequency_hz < 4.9:
             return False, "Run the torque sine at 5 Hz."
-        errs = engine.torque_errors()
-        rel = 100 * errs.get("nonlinear", (0, 1e9))[1] / max(s.amplitude_nm, 1e-9)
+        rel, first = torque_peak_pct(engine)
+        if rel is None:
+            return False, first
         ok = rel < TORQUE_TARGET_PCT
         return (
             ok,

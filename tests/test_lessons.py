@@ -276,3 +276,15 @@ def test_a_lesson_script_without_headless_points_to_the_lesson_box(capsys):
     assert main(_lesson(1), []) == 0
     text = capsys.readouterr().out
     assert "### Lesson 1: Air in a cylinder" in text and "the Lesson box" in text and "tab Lessons" not in text
+
+
+@pytest.mark.parametrize(
+    "number, settings",
+    [(1, {"p_supply_pa": 4.0e5, "frequency_hz": 2.0}), (2, {"frequency_hz": 5.0}), (6, {"frequency_hz": 5.0})],
+)
+def test_a_sine_without_amplitude_asks_for_one(number, settings):
+    """Issue 14: amplitude 0 read "955644356050 %"; a torque objective asks for an amplitude instead."""
+    engine = Engine(Settings(amplitude_nm=0.0, **settings))
+    engine.advance(500)
+    ok, feedback = _lesson(number).objective.check(engine)
+    assert not ok and "Give the sine an amplitude" in feedback and "%" not in feedback, feedback
