@@ -233,26 +233,30 @@ class ChamberLevel:
         film = np.asarray(film, dtype=float)
         if film.ndim == 1:
             film = np.broadcast_to(film, (6, len(film)))
-        tw = self.run.t_supply_k
-        km1 = self.k - 1.0
-        aw = self.wetted_area()
-        pv = self.p_est * self.v
         out = np.empty((self.n, 6, film.shape[1]))
-        temp = np.full((6, film.shape[1]), tw)
-        dt = self.dt
-        mdot_r = self.r_gas * u / self.cp_ts  # R mdot
-        for k in range(self.n):
-            out[k] = temp
-            uk = u[k][:, None]
-            u_eff = np.where(uk < 0.0, uk * temp / tw, uk)
-            heat = film * aw[k][:, None] * (tw - temp)
-            dtemp = (
-                temp
-                / pv[k][:, None]
-                * (km1 * (u_eff + heat) - km1 * (self.p_est[k] * self.dv[k])[:, None] - mdot_r[k][:, None] * temp)
-            )
-            temp = np.clip(temp + dt * dtemp, 0.5 * tw, 2.0 * tw)
+        _temperatures(
+            u, np.ascontiguousarray(film), self.wetted_area(), self.p_est * self.v, self.p_est, self.dv,
+            self.r_gas * u / self.cp_ts, self.run.t_supply_k, self.k - 1.0, self.dt, out,
+        )  # fmt: skip
         return out
+
+
+@jit.kernel
+def _temperatures(u, film, aw, pv, p, dv, r_mdot, tw, km1, dt, out):
+    """Euler steps of :meth:`ChamberLevel.temperatures` into ``out`` (n, 6, m) [K] (compiled):
+    u, aw, pv = P V, p, dv, r_mdot = R u / (cp T_s) per row and chamber; film (6, m); T from T_s,
+    held within [T_s / 2, 2 T_s]."""
+    temp = np.full((6, out.shape[2]), tw)
+    for k in range(out.shape[0]):
+        for c in range(6):
+            uk, work = u[k, c], km1 * p[k, c] * dv[k, c]
+            for j in range(out.shape[2]):
+                t = temp[c, j]
+                out[k, c, j] = t
+                u_eff = uk * t / tw if uk < 0.0 else uk
+                heat = film[c, j] * aw[k, c] * (tw - t)
+                t = t + dt * (t / pv[k, c] * (km1 * (u_eff + heat) - work - r_mdot[k, c] * t))
+                temp[c, j] = min(max(t, 0.5 * tw), 2.0 * tw)
 
 
 @jit.kernel
