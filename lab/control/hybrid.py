@@ -10,23 +10,25 @@ import numpy as np
 from lab.control.torque import encoder_velocity
 from lab.jit import kernel
 from lab.model.arm import ArmModel
-from lab.model.rigid_body import dynamics_terms, matvec, solve, tip_bias_acceleration, tip_kinematics
+from lab.model.rigid_body import bodies, mass_of_bodies, matvec, pose_array, rnea, solve, tip_bias_of_bodies, tip_of_bodies
 
 
 @kernel
 def hybrid_force_torques(rb, q, qd, x_d, xd_d, xdd_d, normal_force_n, kp, kv, out):
     """Eq. (36) with a and f of (37) into ``out`` [N m] (compiled)."""
-    pos, jac, bias_acc, xd, a = np.zeros(3), np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3)
-    tip_kinematics(rb, q, pos, jac)
-    tip_bias_acceleration(rb, q, qd, bias_acc)
+    vecs, mats, pose = np.zeros((7, 3)), np.zeros((2, 3, 3)), pose_array()
+    pos, bias_acc, xd, a, qdd, bias, zero = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6]
+    jac, mass = mats[0], mats[1]
+    bodies(rb, q, pose)  # once: the tip and the dynamics share the poses
+    tip_of_bodies(pose, pos, jac)
+    tip_bias_of_bodies(pose, qd, bias_acc)
     matvec(jac, qd, xd)
     for r in range(2):  # z gets no acceleration: the force is pushed open-loop
         a[r] = xdd_d[r] + kv * (xd_d[r] - xd[r]) + kp * (x_d[r] - pos[r]) - bias_acc[r]
     a[2] = -bias_acc[2]
-    qdd = np.zeros(3)
     solve(jac, a, qdd)
-    mass, bias = np.zeros((3, 3)), np.zeros(3)
-    dynamics_terms(rb, q, qd, mass, bias)
+    mass_of_bodies(rb, pose, mass)
+    rnea(rb, pose, qd, zero, 1.0, bias)
     matvec(mass, qdd, out)
     for j in range(3):
         out[j] += bias[j] - jac[2, j] * normal_force_n

@@ -9,15 +9,7 @@ import numpy as np
 
 from lab.jit import kernel
 from lab.model.arm import ArmModel
-from lab.model.rigid_body import (
-    bodies,
-    body_arrays,
-    coriolis_of_bodies,
-    dynamics_terms,
-    mass_of_bodies,
-    matvec,
-    rnea,
-)
+from lab.model.rigid_body import bodies, coriolis_of_bodies, dynamics_terms, mass_of_bodies, matvec, pose_array, rnea
 
 
 def _three(v) -> np.ndarray:
@@ -30,7 +22,8 @@ def _three(v) -> np.ndarray:
 @kernel
 def computed_torque(rb, q, qd, q_d, qd_d, qdd_d, kp, kv, out):
     """Eq. (28) into ``out`` [N m] on the rigid body ``rb`` (lab.model.rigid_body; compiled)."""
-    mass, bias, a = np.zeros((3, 3)), np.zeros(3), np.zeros(3)
+    mass, vecs = np.zeros((3, 3)), np.zeros((2, 3))
+    bias, a = vecs[0], vecs[1]
     dynamics_terms(rb, q, qd, mass, bias)
     for j in range(3):
         a[j] = qdd_d[j] - kv[j] * (qd[j] - qd_d[j]) - kp[j] * (q[j] - q_d[j])
@@ -42,16 +35,15 @@ def computed_torque(rb, q, qd, q_d, qd_d, qdd_d, kp, kv, out):
 @kernel
 def slotine_li(rb, q, qd, q_d, qd_d, qdd_d, lam, kd, out):
     """Eq. (33) into ``out`` [N m]: M qdd_r + C(q, qd) qd_r + G - K_D s (compiled)."""
-    qt, qtd, qd_r, qdd_r = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    vecs, mass, pose = np.zeros((7, 3)), np.zeros((3, 3)), pose_array()
+    qt, qtd, qd_r, qdd_r, cv, g, zero = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6]
     for j in range(3):
         qt[j], qtd[j] = q[j] - q_d[j], qd[j] - qd_d[j]
         qd_r[j], qdd_r[j] = qd_d[j] - lam[j] * qt[j], qdd_d[j] - lam[j] * qtd[j]
-    mass, cv, g, zero = np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3)
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(rb, q, rot, org, axis, com, inertia)  # once: M, C qd_r and G share the poses
-    mass_of_bodies(rb, org, axis, com, inertia, mass)
-    coriolis_of_bodies(rb, org, axis, com, inertia, qd, qd_r, cv)
-    rnea(rb, org, axis, com, inertia, zero, zero, 1.0, g)
+    bodies(rb, q, pose)  # once: M, C qd_r and G share the poses
+    mass_of_bodies(rb, pose, mass)
+    coriolis_of_bodies(rb, pose, qd, qd_r, cv)
+    rnea(rb, pose, zero, zero, 1.0, g)
     matvec(mass, qdd_r, out)
     for j in range(3):
         out[j] += cv[j] + g[j] - kd[j] * (qtd[j] + lam[j] * qt[j])

@@ -6,6 +6,9 @@ translation), the rotation axis and the body inertia (mass, centre of mass, iner
 fixed links such as the tool already merged by Pinocchio), and the tip frame's offset on
 joint 3. The compiled functions then run the recursive Newton-Euler algorithm in base-frame
 coordinates on that flat array; tests/test_rigid_body.py checks them against Pinocchio.
+:func:`bodies` writes the poses at q into a pose array the caller owns (:func:`pose_array`;
+the plant's derivative keeps one for the whole run), and the functions that take it allocate
+nothing: they run four times an RK4 step.
 """
 
 from __future__ import annotations
@@ -23,6 +26,11 @@ N = 3
 BLOCK = 28
 TIP = N * BLOCK  #: tip offset in joint 3's frame (3), then gravity (3) [m, m/s^2]
 SIZE = TIP + 6
+#: Columns of a row of the pose array of :func:`bodies` (a row per joint, then the tip's), base
+#: axes: rotation (9, row-major), origin (3), axis (3), centre-of-mass offset from the origin (3),
+#: inertia about the centre of mass (9), then the force and moment :func:`rnea` leaves (3, 3).
+ROT, ORG, AXIS, COM, INERTIA, FORCE, MOMENT = 0, 9, 12, 15, 18, 27, 30
+POSE = 33
 
 
 def rigid_body_coefficients(model: pin.Model, tip_frame_id: int) -> np.ndarray:
@@ -48,10 +56,19 @@ def rigid_body_coefficients(model: pin.Model, tip_frame_id: int) -> np.ndarray:
 
 
 @kernel
-def _cross(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
+def _vec(pose, i, col):
+    """Columns ``col..col+2`` of row ``i`` of a pose array, as a tuple."""
+    return pose[i, col], pose[i, col + 1], pose[i, col + 2]
+
+
+@kernel
+def _cross(a, b):
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@kernel
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @kernel
@@ -62,145 +79,159 @@ def matvec(m, v, out):
 
 
 @kernel
-def _transport(w, al, r, acc, out):
-    """out = acc + al x r + w x (w x r): the acceleration of a point ``r`` further on the body."""
-    c0 = w[1] * r[2] - w[2] * r[1]
-    c1 = w[2] * r[0] - w[0] * r[2]
-    c2 = w[0] * r[1] - w[1] * r[0]
-    out0 = acc[0] + al[1] * r[2] - al[2] * r[1] + w[1] * c2 - w[2] * c1
-    out1 = acc[1] + al[2] * r[0] - al[0] * r[2] + w[2] * c0 - w[0] * c2
-    out2 = acc[2] + al[0] * r[1] - al[1] * r[0] + w[0] * c1 - w[1] * c0
-    out[0], out[1], out[2] = out0, out1, out2
+def _inertia_times(pose, i, v):
+    """I_i v, with I_i body i's inertia about its centre of mass in base axes (a tuple)."""
+    c = INERTIA
+    return (
+        pose[i, c] * v[0] + pose[i, c + 1] * v[1] + pose[i, c + 2] * v[2],
+        pose[i, c + 3] * v[0] + pose[i, c + 4] * v[1] + pose[i, c + 5] * v[2],
+        pose[i, c + 6] * v[0] + pose[i, c + 7] * v[1] + pose[i, c + 8] * v[2],
+    )
 
 
 @kernel
-def bodies(rb, q, rot, org, axis, com, inertia):
-    """Base-frame pose of each joint frame: rotation ``rot[i]``, origin ``org[i]`` (``org[3]``: the
-    tip), axis ``axis[i]``, centre-of-mass offset ``com[i]`` from the origin and the inertia
-    about the centre of mass ``inertia[i]`` (Rodrigues' formula for each joint rotation)."""
-    r_prev = np.eye(3)
-    p_prev = np.zeros(3)
-    rp = np.zeros((3, 3))
-    rq = np.zeros((3, 3))
-    tmp = np.zeros((3, 3))
+def _transport(w, al, r, acc):
+    """acc + al x r + w x (w x r): the acceleration of a point ``r`` further on the body (tuples)."""
+    c0 = w[1] * r[2] - w[2] * r[1]
+    c1 = w[2] * r[0] - w[0] * r[2]
+    c2 = w[0] * r[1] - w[1] * r[0]
+    return (
+        acc[0] + al[1] * r[2] - al[2] * r[1] + w[1] * c2 - w[2] * c1,
+        acc[1] + al[2] * r[0] - al[0] * r[2] + w[2] * c0 - w[0] * c2,
+        acc[2] + al[0] * r[1] - al[1] * r[0] + w[0] * c1 - w[1] * c0,
+    )
+
+
+@kernel
+def pose_array():
+    """An empty pose array for :func:`bodies` (N + 1 rows of POSE columns)."""
+    return np.zeros((N + 1, POSE))
+
+
+@kernel
+def bodies(rb, q, pose):
+    """Base-frame pose of each joint frame at ``q`` into the rows of ``pose`` (:data:`POSE`
+    columns: rotation, origin, axis, centre-of-mass offset from the origin, inertia about the
+    centre of mass; row N: the tip's origin), Rodrigues' formula for each joint rotation."""
     for i in range(N):
         b = i * BLOCK
         a0, a1, a2 = rb[b + 12], rb[b + 13], rb[b + 14]
         s, c = math.sin(q[i]), math.cos(q[i])
         v = 1.0 - c
-        rq[0, 0], rq[0, 1], rq[0, 2] = c + a0 * a0 * v, a0 * a1 * v - a2 * s, a0 * a2 * v + a1 * s
-        rq[1, 0], rq[1, 1], rq[1, 2] = a1 * a0 * v + a2 * s, c + a1 * a1 * v, a1 * a2 * v - a0 * s
-        rq[2, 0], rq[2, 1], rq[2, 2] = a2 * a0 * v - a1 * s, a2 * a1 * v + a0 * s, c + a2 * a2 * v
+        rq0 = (c + a0 * a0 * v, a0 * a1 * v - a2 * s, a0 * a2 * v + a1 * s)
+        rq1 = (a1 * a0 * v + a2 * s, c + a1 * a1 * v, a1 * a2 * v - a0 * s)
+        rq2 = (a2 * a0 * v - a1 * s, a2 * a1 * v + a0 * s, c + a2 * a2 * v)
         for r in range(3):
-            org[i, r] = p_prev[r]
-            for k in range(3):
-                org[i, r] += r_prev[r, k] * rb[b + 9 + k]
-                rp[r, k] = 0.0
-                for m in range(3):
-                    rp[r, k] += r_prev[r, m] * rb[b + 3 * m + k]
+            if i == 0:  # the base: identity, at the origin
+                e0, e1, e2, p = (1.0 if r == 0 else 0.0), (1.0 if r == 1 else 0.0), (1.0 if r == 2 else 0.0), 0.0
+            else:
+                e0, e1, e2 = _vec(pose, i - 1, ROT + 3 * r)
+                p = pose[i - 1, ORG + r]
+            pose[i, ORG + r] = p + e0 * rb[b + 9] + e1 * rb[b + 10] + e2 * rb[b + 11]
+            rp0 = e0 * rb[b] + e1 * rb[b + 3] + e2 * rb[b + 6]  # row r of the placed frame's rotation
+            rp1 = e0 * rb[b + 1] + e1 * rb[b + 4] + e2 * rb[b + 7]
+            rp2 = e0 * rb[b + 2] + e1 * rb[b + 5] + e2 * rb[b + 8]
+            pose[i, AXIS + r] = rp0 * a0 + rp1 * a1 + rp2 * a2
+            pose[i, ROT + 3 * r] = rp0 * rq0[0] + rp1 * rq1[0] + rp2 * rq2[0]
+            pose[i, ROT + 3 * r + 1] = rp0 * rq0[1] + rp1 * rq1[1] + rp2 * rq2[1]
+            pose[i, ROT + 3 * r + 2] = rp0 * rq0[2] + rp1 * rq1[2] + rp2 * rq2[2]
         for r in range(3):
-            axis[i, r] = rp[r, 0] * a0 + rp[r, 1] * a1 + rp[r, 2] * a2
+            e0, e1, e2 = _vec(pose, i, ROT + 3 * r)
+            pose[i, COM + r] = e0 * rb[b + 16] + e1 * rb[b + 17] + e2 * rb[b + 18]
+            t0 = e0 * rb[b + 19] + e1 * rb[b + 22] + e2 * rb[b + 25]  # row r of R I_body
+            t1 = e0 * rb[b + 20] + e1 * rb[b + 23] + e2 * rb[b + 26]
+            t2 = e0 * rb[b + 21] + e1 * rb[b + 24] + e2 * rb[b + 27]
             for k in range(3):
-                rot[i, r, k] = rp[r, 0] * rq[0, k] + rp[r, 1] * rq[1, k] + rp[r, 2] * rq[2, k]
-        for r in range(3):
-            com[i, r] = rot[i, r, 0] * rb[b + 16] + rot[i, r, 1] * rb[b + 17] + rot[i, r, 2] * rb[b + 18]
-            for k in range(3):
-                tmp[r, k] = rot[i, r, 0] * rb[b + 19 + k] + rot[i, r, 1] * rb[b + 22 + k] + rot[i, r, 2] * rb[b + 25 + k]
-        for r in range(3):
-            for k in range(3):
-                inertia[i, r, k] = tmp[r, 0] * rot[i, k, 0] + tmp[r, 1] * rot[i, k, 1] + tmp[r, 2] * rot[i, k, 2]
-        for r in range(3):
-            p_prev[r] = org[i, r]
-            for k in range(3):
-                r_prev[r, k] = rot[i, r, k]
+                pose[i, INERTIA + 3 * r + k] = (
+                    t0 * pose[i, ROT + 3 * k] + t1 * pose[i, ROT + 3 * k + 1] + t2 * pose[i, ROT + 3 * k + 2]
+                )
     for r in range(3):
-        org[N, r] = p_prev[r] + r_prev[r, 0] * rb[TIP] + r_prev[r, 1] * rb[TIP + 1] + r_prev[r, 2] * rb[TIP + 2]
+        e0, e1, e2 = _vec(pose, N - 1, ROT + 3 * r)
+        pose[N, ORG + r] = pose[N - 1, ORG + r] + e0 * rb[TIP] + e1 * rb[TIP + 1] + e2 * rb[TIP + 2]
 
 
 @kernel
-def rnea(rb, org, axis, com, inertia, qd, qdd, gravity_on, tau):
-    """tau = M qdd + C qd + G (times ``gravity_on``), the Newton-Euler recursion in base axes."""
-    work = np.zeros((10 + 2 * N, 3))  # one allocation: the vectors below are its rows
-    w, al, acc, t1, t2, t3, rr, wz = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
-    fn, nn, f, n = work[8], work[9], work[10 : 10 + N], work[10 + N : 10 + 2 * N]
-    for r in range(3):
-        acc[r] = -gravity_on * rb[TIP + 3 + r]  # the base accelerates against gravity
+def rnea(rb, pose, qd, qdd, gravity_on, tau):
+    """tau = M qdd + C qd + G (times ``gravity_on``), the Newton-Euler recursion in base axes from
+    the poses of :func:`bodies` (each body's force and moment are left in ``pose``)."""
+    w, al = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    acc = (
+        -gravity_on * rb[TIP + 3],
+        -gravity_on * rb[TIP + 4],
+        -gravity_on * rb[TIP + 5],
+    )  # the base accelerates against gravity
     for i in range(N):
-        for r in range(3):
-            rr[r] = org[i, r] - (org[i - 1, r] if i > 0 else 0.0)
-            wz[r] = axis[i, r] * qd[i]
-        _transport(w, al, rr, acc, acc)
-        _cross(w, wz, t1)
-        for r in range(3):
-            al[r] += axis[i, r] * qdd[i] + t1[r]
-            w[r] += wz[r]
-        _transport(w, al, com[i], acc, t3)
+        o = _vec(pose, i, ORG)
+        rr = o if i == 0 else (o[0] - pose[i - 1, ORG], o[1] - pose[i - 1, ORG + 1], o[2] - pose[i - 1, ORG + 2])
+        ax = _vec(pose, i, AXIS)
+        wz = (ax[0] * qd[i], ax[1] * qd[i], ax[2] * qd[i])
+        acc = _transport(w, al, rr, acc)
+        t1 = _cross(w, wz)
+        al = (al[0] + (ax[0] * qdd[i] + t1[0]), al[1] + (ax[1] * qdd[i] + t1[1]), al[2] + (ax[2] * qdd[i] + t1[2]))
+        w = (w[0] + wz[0], w[1] + wz[1], w[2] + wz[2])
+        t3 = _transport(w, al, _vec(pose, i, COM), acc)
         m = rb[i * BLOCK + 15]
+        t1 = _cross(w, _inertia_times(pose, i, w))
+        t3b = _inertia_times(pose, i, al)
         for r in range(3):
-            f[i, r] = m * t3[r]
-        matvec(inertia[i], w, t2)
-        _cross(w, t2, t1)
-        matvec(inertia[i], al, t3)
-        for r in range(3):
-            n[i, r] = t3[r] + t1[r]
+            pose[i, FORCE + r] = m * t3[r]
+            pose[i, MOMENT + r] = t3b[r] + t1[r]
+    nn, fn = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
     for i in range(N - 1, -1, -1):
-        _cross(com[i], f[i], t1)
+        f = _vec(pose, i, FORCE)
+        t1 = _cross(_vec(pose, i, COM), f)
+        t2 = (0.0, 0.0, 0.0)
         if i < N - 1:
-            for r in range(3):
-                rr[r] = org[i + 1, r] - org[i, r]
-            _cross(rr, fn, t2)
-        else:
-            t2[:] = 0.0
-        for r in range(3):
-            nn[r] += n[i, r] + t1[r] + t2[r]
-            fn[r] += f[i, r]
-        tau[i] = axis[i, 0] * nn[0] + axis[i, 1] * nn[1] + axis[i, 2] * nn[2]
+            rr = (
+                pose[i + 1, ORG] - pose[i, ORG],
+                pose[i + 1, ORG + 1] - pose[i, ORG + 1],
+                pose[i + 1, ORG + 2] - pose[i, ORG + 2],
+            )
+            t2 = _cross(rr, fn)
+        n = _vec(pose, i, MOMENT)
+        nn = (nn[0] + (n[0] + t1[0] + t2[0]), nn[1] + (n[1] + t1[1] + t2[1]), nn[2] + (n[2] + t1[2] + t2[2]))
+        fn = (fn[0] + f[0], fn[1] + f[1], fn[2] + f[2])
+        tau[i] = _dot(_vec(pose, i, AXIS), nn)
 
 
 @kernel
-def body_arrays():
-    """Empty arrays for :func:`bodies`: rot, org, axis, com, inertia."""
-    return np.zeros((N, 3, 3)), np.zeros((N + 1, 3)), np.zeros((N, 3)), np.zeros((N, 3)), np.zeros((N, 3, 3))
+def _lever(pose, k, i):
+    """a_i x (c_k - o_i): the velocity of body k's centre per unit rate of joint i <= k."""
+    return _cross(
+        _vec(pose, i, AXIS),
+        (
+            pose[k, ORG] + pose[k, COM] - pose[i, ORG],
+            pose[k, ORG + 1] + pose[k, COM + 1] - pose[i, ORG + 1],
+            pose[k, ORG + 2] + pose[k, COM + 2] - pose[i, ORG + 2],
+        ),
+    )
 
 
 @kernel
-def mass_of_bodies(rb, org, axis, com, inertia, mass):
+def mass_of_bodies(rb, pose, mass):
     """M = sum over the bodies k of m_k J_vk^T J_vk + J_wk^T I_k J_wk into ``mass``, from the poses
     of :func:`bodies`: joint i moves body k's centre at a_i x (c_k - o_i) and turns it about a_i."""
-    v = np.zeros((N, N, 3))  # v[k, i]: the velocity of body k's centre per unit rate of joint i <= k
-    for k in range(N):
-        for i in range(k + 1):
-            d0 = org[k, 0] + com[k, 0] - org[i, 0]
-            d1 = org[k, 1] + com[k, 1] - org[i, 1]
-            d2 = org[k, 2] + com[k, 2] - org[i, 2]
-            v[k, i, 0] = axis[i, 1] * d2 - axis[i, 2] * d1
-            v[k, i, 1] = axis[i, 2] * d0 - axis[i, 0] * d2
-            v[k, i, 2] = axis[i, 0] * d1 - axis[i, 1] * d0
     for i in range(N):
+        ai = _vec(pose, i, AXIS)
         for j in range(i, N):
+            aj = _vec(pose, j, AXIS)
             s = 0.0
             for k in range(j, N):
-                s += rb[k * BLOCK + 15] * (v[k, i, 0] * v[k, j, 0] + v[k, i, 1] * v[k, j, 1] + v[k, i, 2] * v[k, j, 2])
-                ik = inertia[k]
+                s += rb[k * BLOCK + 15] * _dot(_lever(pose, k, i), _lever(pose, k, j))
+                ia = _inertia_times(pose, k, aj)
                 for r in range(3):
-                    s += axis[i, r] * (ik[r, 0] * axis[j, 0] + ik[r, 1] * axis[j, 1] + ik[r, 2] * axis[j, 2])
+                    s += ai[r] * ia[r]
             mass[i, j] = s
             mass[j, i] = s
 
 
 @kernel
-def dynamics_of_bodies(rb, org, axis, com, inertia, qd, mass, bias):
-    """M into ``mass`` and C qd + G into ``bias`` from the poses of :func:`bodies`."""
-    mass_of_bodies(rb, org, axis, com, inertia, mass)
-    rnea(rb, org, axis, com, inertia, qd, np.zeros(N), 1.0, bias)
-
-
-@kernel
 def dynamics_terms(rb, q, qd, mass, bias):
     """M(q) into ``mass`` (3x3) and C(q, qd) qd + G(q) into ``bias`` (3)."""
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(rb, q, rot, org, axis, com, inertia)
-    dynamics_of_bodies(rb, org, axis, com, inertia, qd, mass, bias)
+    pose = pose_array()
+    bodies(rb, q, pose)
+    mass_of_bodies(rb, pose, mass)
+    rnea(rb, pose, qd, np.zeros(N), 1.0, bias)
 
 
 @kernel
@@ -211,19 +242,20 @@ def coriolis_times(rb, q, qd, v, out):
     symmetric bilinear form of the quadratic h(w) = C(q, w) w (Newton-Euler without gravity
     and acceleration): C(q, qd) v = (h(qd + v) - h(qd - v)) / 4 (polarization).
     """
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(rb, q, rot, org, axis, com, inertia)
-    coriolis_of_bodies(rb, org, axis, com, inertia, qd, v, out)
+    pose = pose_array()
+    bodies(rb, q, pose)
+    coriolis_of_bodies(rb, pose, qd, v, out)
 
 
 @kernel
-def coriolis_of_bodies(rb, org, axis, com, inertia, qd, v, out):
+def coriolis_of_bodies(rb, pose, qd, v, out):
     """:func:`coriolis_times` from the poses of :func:`bodies`."""
-    zero, hp, hm, up, um = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
+    work = np.zeros((5, N))  # zero, h(qd + v), h(qd - v), qd + v, qd - v
+    zero, hp, hm, up, um = work[0], work[1], work[2], work[3], work[4]
     for j in range(N):
         up[j], um[j] = qd[j] + v[j], qd[j] - v[j]
-    rnea(rb, org, axis, com, inertia, up, zero, 0.0, hp)
-    rnea(rb, org, axis, com, inertia, um, zero, 0.0, hm)
+    rnea(rb, pose, up, zero, 0.0, hp)
+    rnea(rb, pose, um, zero, 0.0, hm)
     for j in range(N):
         out[j] = 0.25 * (hp[j] - hm[j])
 
@@ -231,42 +263,46 @@ def coriolis_of_bodies(rb, org, axis, com, inertia, qd, v, out):
 @kernel
 def gravity_torques(rb, q, out):
     """G(q) into ``out`` [N m]."""
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(rb, q, rot, org, axis, com, inertia)
+    pose = pose_array()
+    bodies(rb, q, pose)
     zero = np.zeros(N)
-    rnea(rb, org, axis, com, inertia, zero, zero, 1.0, out)
+    rnea(rb, pose, zero, zero, 1.0, out)
 
 
 @kernel
 def tip_bias_acceleration(rb, q, qd, out):
     """J'(q, qd) qd: the tip point's acceleration at qdd = 0, base axes [m/s^2]."""
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(rb, q, rot, org, axis, com, inertia)
-    w, al, acc = np.zeros(3), np.zeros(3), np.zeros(3)
-    t1, rr, wz = np.zeros(3), np.zeros(3), np.zeros(3)
-    for i in range(N + 1):
-        for r in range(3):
-            rr[r] = org[i, r] - (org[i - 1, r] if i > 0 else 0.0)
-        _transport(w, al, rr, acc, acc)
-        if i < N:
-            for r in range(3):
-                wz[r] = axis[i, r] * qd[i]
-            _cross(w, wz, t1)
-            for r in range(3):
-                al[r] += t1[r]
-                w[r] += wz[r]
-    out[:] = acc
+    pose = pose_array()
+    bodies(rb, q, pose)
+    tip_bias_of_bodies(pose, qd, out)
 
 
 @kernel
-def tip_of_bodies(org, axis, pos, jac):
+def tip_bias_of_bodies(pose, qd, out):
+    """:func:`tip_bias_acceleration` from the poses of :func:`bodies`."""
+    w, al, acc = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    for i in range(N + 1):
+        o = _vec(pose, i, ORG)
+        rr = o if i == 0 else (o[0] - pose[i - 1, ORG], o[1] - pose[i - 1, ORG + 1], o[2] - pose[i - 1, ORG + 2])
+        acc = _transport(w, al, rr, acc)
+        if i < N:
+            ax = _vec(pose, i, AXIS)
+            wz = (ax[0] * qd[i], ax[1] * qd[i], ax[2] * qd[i])
+            t1 = _cross(w, wz)
+            al = (al[0] + t1[0], al[1] + t1[1], al[2] + t1[2])
+            w = (w[0] + wz[0], w[1] + wz[1], w[2] + wz[2])
+    for r in range(3):
+        out[r] = acc[r]
+
+
+@kernel
+def tip_of_bodies(pose, pos, jac):
     """Tip position into ``pos`` and its translational Jacobian into ``jac`` from :func:`bodies`."""
-    t, d = np.zeros(3), np.zeros(3)
+    for r in range(3):
+        pos[r] = pose[N, ORG + r]
     for i in range(N):
-        for r in range(3):
-            pos[r] = org[N, r]
-            d[r] = org[N, r] - org[i, r]
-        _cross(axis[i], d, t)
+        d = (pos[0] - pose[i, ORG], pos[1] - pose[i, ORG + 1], pos[2] - pose[i, ORG + 2])
+        t = _cross(_vec(pose, i, AXIS), d)
         for r in range(3):
             jac[r, i] = t[r]
 
@@ -274,9 +310,9 @@ def tip_of_bodies(org, axis, pos, jac):
 @kernel
 def tip_kinematics(rb, q, pos, jac):
     """Tip position (base frame) into ``pos`` and its 3x3 translational Jacobian into ``jac``."""
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(rb, q, rot, org, axis, com, inertia)
-    tip_of_bodies(org, axis, pos, jac)
+    pose = pose_array()
+    bodies(rb, q, pose)
+    tip_of_bodies(pose, pos, jac)
 
 
 @kernel
@@ -309,19 +345,24 @@ def solve(a, rhs, out):
 
 @kernel
 def solve_free(mass, rhs, free, out):
-    """out = M^-1 rhs on the free joints (``free[j]`` = 1), 0 on the locked ones."""
-    idx = np.zeros(N, np.int64)
-    n = 0
-    for j in range(N):
-        out[j] = 0.0
-        if free[j]:
-            idx[n] = j
-            n += 1
-    a, b, x = np.zeros((n, n)), np.zeros(n), np.zeros(n)
-    for r in range(n):
-        b[r] = rhs[idx[r]]
-        for c in range(n):
-            a[r, c] = mass[idx[r], idx[c]]
-    solve(a, b, x)
-    for r in range(n):
-        out[idx[r]] = x[r]
+    """out = M^-1 rhs on the free joints (``free[j]`` = 1), 0 on the locked ones: Cholesky of
+    the 3x3 M whose locked rows and columns are replaced by the identity's (M is positive definite)."""
+    f0, f1, f2 = free[0] != 0.0, free[1] != 0.0, free[2] != 0.0
+    m00 = mass[0, 0] if f0 else 1.0
+    m11 = mass[1, 1] if f1 else 1.0
+    m22 = mass[2, 2] if f2 else 1.0
+    m10 = mass[1, 0] if f0 and f1 else 0.0
+    m20 = mass[2, 0] if f0 and f2 else 0.0
+    m21 = mass[2, 1] if f1 and f2 else 0.0
+    l00 = math.sqrt(m00)
+    l10 = m10 / l00
+    l20 = m20 / l00
+    l11 = math.sqrt(m11 - l10 * l10)
+    l21 = (m21 - l20 * l10) / l11
+    l22 = math.sqrt(m22 - l20 * l20 - l21 * l21)
+    y0 = (rhs[0] if f0 else 0.0) / l00  # L y = rhs, then L^T x = y
+    y1 = ((rhs[1] if f1 else 0.0) - l10 * y0) / l11
+    y2 = ((rhs[2] if f2 else 0.0) - l20 * y0 - l21 * y1) / l22
+    out[2] = y2 / l22
+    out[1] = (y1 - l21 * out[2]) / l11
+    out[0] = (y0 - l10 * out[1] - l20 * out[2]) / l00

@@ -14,6 +14,12 @@ The derivative runs in stages (begin, supply hooks, driver limit, current hooks,
 flow hooks, pressure rates, torques, torque hooks, motion). :func:`derivative` chains them with
 every effect compiled; a plant with an effect written in Python chains the same stages from
 Python with its hooks in between (slowly, see ``lab.sim.plant``).
+
+The derivative runs four times an RK4 step, so it allocates nothing and calls little: its
+scratch arrays (:func:`scratch`) are made once a run (:func:`rk4_in`, the compiled tick), and
+it calls an effect's hook only where the effect implements it (:data:`HOOK_BITS`). Each array
+handed to a compiled function that is not inlined costs a reference count up and down
+(atomic operations, about 10 ns the pair): that, not the arithmetic, was most of its time.
 """
 
 from __future__ import annotations
@@ -25,9 +31,18 @@ import numpy as np
 from lab.jit import kernel
 from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients
 from lab.model.chamber import C_A, C_QA, C_QB, C_R, volumes
-from lab.model.rigid_body import bodies, body_arrays, dynamics_of_bodies, solve_free, tip_kinematics, tip_of_bodies
+from lab.model.rigid_body import POSE, bodies, mass_of_bodies, rnea, solve_free, tip_kinematics, tip_of_bodies
 from lab.model.valve import PLANT_EXTENSION, V_SIZE, flows_w
-from lab.sim.effects import delay, flow_saturation, friction, heat_transfer, leakage, supply_pressure_drop, valve_dynamics
+from lab.sim.effects import (
+    EFFECTS,
+    delay,
+    flow_saturation,
+    friction,
+    heat_transfer,
+    leakage,
+    supply_pressure_drop,
+    valve_dynamics,
+)
 from lab.sim.signals import (  # noqa: F401  (the layout, for the core's users)
     CURRENT,
     FLOWS,
@@ -148,9 +163,11 @@ def contact_force(plane_z, k_e, c_e, mu, slip_v, pos, v, f):
 
 @kernel
 def _table_force_of(P, pos, jac, qd, f):
-    v = np.zeros(3)
-    for r in range(3):
-        v[r] = jac[r, 0] * qd[0] + jac[r, 1] * qd[1] + jac[r, 2] * qd[2]
+    v = (
+        jac[0, 0] * qd[0] + jac[0, 1] * qd[1] + jac[0, 2] * qd[2],
+        jac[1, 0] * qd[0] + jac[1, 1] * qd[1] + jac[1, 2] * qd[2],
+        jac[2, 0] * qd[0] + jac[2, 1] * qd[1] + jac[2, 2] * qd[2],
+    )
     contact_force(P[T_Z], P[T_K], P[T_C], P[T_MU], P[T_SLIP], pos, v, f)
 
 
@@ -165,25 +182,43 @@ def table_force(P, RB, q, qd, f):
     _table_force_of(P, pos, jac, qd, f)
 
 
+#: rows of the scratch's vectors (:func:`scratch`): zero stays zero
+V_TAU, V_BIAS, V_QDD, V_F, V_POS, V_ZERO = range(6)
+
+
+@kernel
+def scratch(n_x):
+    """The scratch arrays of :func:`derivative_in` and :func:`rk4_in` for ``n_x`` states: the RK4
+    stages (5 x n_x: k1..k4, z), the bodies' poses (lab.model.rigid_body), the mass matrix and
+    the tip Jacobian (2 x 3 x 3), the motion's vectors (V_TAU..V_ZERO)."""
+    return np.zeros((5, n_x)), np.zeros((N + 1, POSE)), np.zeros((2, 3, 3)), np.zeros((6, 3))
+
+
 @kernel
 def motion(P, RB, S, dx):
     """q'' of the free joints from (27) with the table's force through J^T; q' = qd."""
+    motion_in(P, RB, S, dx, scratch(0))
+
+
+@kernel
+def motion_in(P, RB, S, dx, W):
+    """:func:`motion` with the scratch ``W`` of :func:`scratch`."""
     if P[N_FREE] == 0:
         return
+    pose, vecs = W[1], W[3]
     q, qd = S[S_Q : S_Q + 3], S[S_QD : S_QD + 3]
-    work, mats = np.zeros((5, 3)), np.zeros((2, 3, 3))  # few allocations: this runs 4 times an RK4 step
-    tau, bias, qdd, f, pos = work[0], work[1], work[2], work[3], work[4]
-    mass, jac = mats[0], mats[1]
+    tau, bias, qdd, f, pos, zero = vecs[V_TAU], vecs[V_BIAS], vecs[V_QDD], vecs[V_F], vecs[V_POS], vecs[V_ZERO]
+    mass, jac = W[2][0], W[2][1]
     for j in range(N):
         tau[j] = S[S_TAIR + j] + S[S_TEXT + j]
-    rot, org, axis, com, inertia = body_arrays()
-    bodies(RB, q, rot, org, axis, com, inertia)  # once: the table and the dynamics share the poses
+    bodies(RB, q, pose)  # once: the table and the dynamics share the poses
     if P[TABLE] != 0.0:
-        tip_of_bodies(org, axis, pos, jac)
+        tip_of_bodies(pose, pos, jac)
         _table_force_of(P, pos, jac, qd, f)
         for j in range(N):
             tau[j] += jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2]
-    dynamics_of_bodies(RB, org, axis, com, inertia, qd, mass, bias)
+    mass_of_bodies(RB, pose, mass)
+    rnea(RB, pose, qd, zero, 1.0, bias)
     for j in range(N):
         tau[j] -= bias[j]
     solve_free(mass, tau, P[FREE : FREE + 3], qdd)
@@ -206,8 +241,27 @@ LISTED = (
 def kind_of(effect) -> int:
     """The kind of an effect whose compiled hook :func:`effect_hook` lists, else :data:`PYTHON`
     (the plant then runs its hooks between the compiled stages, from Python)."""
-    hook = getattr(type(effect), "compiled_hook", None)
+    return _kind_of_class(type(effect))
+
+
+def _kind_of_class(cls) -> int:
+    hook = getattr(cls, "compiled_hook", None)
     return next((k for k, f in enumerate(LISTED) if f is hook), PYTHON)
+
+
+def _hook_bits() -> np.ndarray:
+    bits = np.zeros(len(LISTED), np.int64)
+    for cls in EFFECTS.values():
+        kind = _kind_of_class(cls)
+        if kind != PYTHON:
+            for name in getattr(cls, "hooks", ()):
+                bits[kind] |= 1 << HOOK_NAMES.index(name)
+    return bits
+
+
+#: HOOK_BITS[kind]: bit h set where the listed effects of that kind implement hook h (their
+#: ``hooks``, the only ones the plant's Python stages call): the core calls no others.
+HOOK_BITS = _hook_bits()
 
 
 @kernel
@@ -243,48 +297,71 @@ HOOK = np.arange(len(HOOK_NAMES), dtype=np.int64)
 
 
 @kernel
+def implements(kind, hook):
+    """Whether the listed effect ``kind`` has ``hook`` (:data:`HOOK_BITS`)."""
+    return kind >= 0 and (HOOK_BITS[kind] >> hook) & 1 != 0
+
+
+@kernel
 def run_hooks(hook, x, P, EK, EO, EPO, EP, S, dx):
     for e in range(EK.shape[0]):
-        effect_hook(hook, EK[e], x, EO[e], EP, EPO[e], P, S, dx)
+        if implements(EK[e], hook):
+            effect_hook(hook, EK[e], x, EO[e], EP, EPO[e], P, S, dx)
 
 
 @kernel
 def derivative(t, x, i_cmd, P, RB, EK, EO, EPO, EP, S, dx):
     """dx/dt of the whole plant at ``t`` with the held command ``i_cmd`` [mA] (every effect compiled)."""
+    derivative_in(t, x, i_cmd, P, RB, EK, EO, EPO, EP, S, dx, scratch(0))
+
+
+@kernel
+def derivative_in(t, x, i_cmd, P, RB, EK, EO, EPO, EP, S, dx, W):
+    """:func:`derivative` with the scratch ``W`` of :func:`scratch`: each stage, then the hooks
+    of the effects that implement it (in the loop, not through :func:`run_hooks`: a call less)."""
     begin(t, x, P, S, dx)
-    run_hooks(HOOK[SUPPLY], x, P, EK, EO, EPO, EP, S, dx)
-    driver_limit(P, i_cmd, S)
-    run_hooks(HOOK[CURRENT], x, P, EK, EO, EPO, EP, S, dx)
-    valve_flows(P, S)
-    run_hooks(HOOK[FLOWS], x, P, EK, EO, EPO, EP, S, dx)
-    pressure_rates(P, S, dx)
-    joint_torques(P, S)
-    run_hooks(HOOK[TORQUES], x, P, EK, EO, EPO, EP, S, dx)
-    motion(P, RB, S, dx)
+    for hook in range(len(HOOK_NAMES)):  # SUPPLY, CURRENT, FLOWS, TORQUES
+        if hook == CURRENT:
+            driver_limit(P, i_cmd, S)
+        elif hook == FLOWS:
+            valve_flows(P, S)
+        elif hook == TORQUES:
+            pressure_rates(P, S, dx)
+            joint_torques(P, S)
+        for e in range(EK.shape[0]):
+            if implements(EK[e], hook):
+                effect_hook(hook, EK[e], x, EO[e], EP, EPO[e], P, S, dx)
+    motion_in(P, RB, S, dx, W)
 
 
 @kernel
 def rk4(t, x, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S):
     """``n_sub`` classical RK4 steps of ``h`` [s] with the current held (ZOH, §8.2); a new state."""
-    n = x.shape[0]
-    k1, k2, k3, k4, z = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     y = x.copy()
+    rk4_in(t, y, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S, scratch(x.shape[0]))
+    return y
+
+
+@kernel
+def rk4_in(t, y, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S, W):
+    """:func:`rk4` on ``y`` in place, with the scratch ``W`` of :func:`scratch` (made once a run)."""
+    n = y.shape[0]
+    k1, k2, k3, k4, z = W[0][0], W[0][1], W[0][2], W[0][3], W[0][4]
     hh, h6 = 0.5 * h, h / 6.0
     for _ in range(n_sub):
-        derivative(t, y, i_cmd, P, RB, EK, EO, EPO, EP, S, k1)
+        derivative_in(t, y, i_cmd, P, RB, EK, EO, EPO, EP, S, k1, W)
         for m in range(n):
             z[m] = y[m] + hh * k1[m]
-        derivative(t + hh, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k2)
+        derivative_in(t + hh, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k2, W)
         for m in range(n):
             z[m] = y[m] + hh * k2[m]
-        derivative(t + hh, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k3)
+        derivative_in(t + hh, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k3, W)
         for m in range(n):
             z[m] = y[m] + h * k3[m]
-        derivative(t + h, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k4)
+        derivative_in(t + h, z, i_cmd, P, RB, EK, EO, EPO, EP, S, k4, W)
         for m in range(n):
             y[m] += h6 * (k1[m] + 2.0 * (k2[m] + k3[m]) + k4[m])
         t += h
-    return y
 
 
 @kernel

@@ -46,7 +46,7 @@ def advance(
     states into ``rows``/``states``; ``out`` (OUT_SIZE ints) reports; ``out[NOISE_ROW]`` is the
     next row of ``Z`` on entry and on return. ``dac``: the D/A's step [mA] (3) then top code (3)."""
     n_x = x.shape[0]
-    scratch = np.zeros(n_x)
+    scratch, y, W = np.zeros(n_x), np.zeros(n_x), plant_kernel.scratch(n_x)  # once: a tick allocates nothing
     q, pa, pb, f, f_env = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     i_ctrl, i_cmd = np.zeros(3), np.zeros(3)
     n_ref = rows.shape[1] - N_MEASURED
@@ -84,7 +84,8 @@ def advance(
             break
         for j in range(3):
             i_cmd[j] = dac_quantise(dac[j], dac[3 + j], i_ctrl[j])
-        y = plant_kernel.rk4(t, x, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S)
+        y[:] = x
+        plant_kernel.rk4_in(t, y, i_cmd, h, n_sub, P, RB, EK, EO, EPO, EP, S, W)
         warn, problem, index = plant_kernel.state_check(y, P)
         x[:] = y
         if problem != 0:
