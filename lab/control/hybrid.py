@@ -73,10 +73,12 @@ class HybridForce:
 @kernel
 def tip_force_estimate(rb, q, qd, tau_hat, out):
     """F_hat = J^-T (tau_hat - C qd - G) [N] into ``out`` (compiled; see :func:`estimate_tip_force_n`)."""
-    pos, jac, jac_t = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3))
-    mass, bias, rhs = np.zeros((3, 3)), np.zeros(3), np.zeros(3)
-    tip_kinematics(rb, q, pos, jac)
-    dynamics_terms(rb, q, qd, mass, bias)
+    vecs, mats, pose = np.zeros((4, 3)), np.zeros((2, 3, 3)), pose_array()
+    pos, bias, rhs, zero = vecs[0], vecs[1], vecs[2], vecs[3]
+    jac, jac_t = mats[0], mats[1]
+    bodies(rb, q, pose)  # once: the tip and C qd + G share the poses
+    tip_of_bodies(pose, pos, jac)
+    rnea(rb, pose, qd, zero, 1.0, bias)
     for r in range(3):
         rhs[r] = tau_hat[r] - bias[r]
         for c in range(3):
