@@ -70,16 +70,15 @@ def law_currents(K, G, C, rb, act, t, q, pa, pb, ps, i_out, ref_out):
         return OK
     gains, air = G[K[AT_INNER] : K[AT_INNER] + 3], G[K[AT_AIR] : K[AT_AIR] + 4]
     ref = G[K[AT_REF] : K[AT_OUTER]]
-    qd = np.zeros(3)
+    vecs = np.zeros((7, 3))  # one allocation a tick: the vectors below are its rows
+    qd, tau, dtau, x_d, xd_d, xdd_d, raw = vecs[0], vecs[1], vecs[2], vecs[3], vecs[4], vecs[5], vecs[6]
     encoder_velocity(C[0:VELOCITY_STATE], t, q, qd)
-    tau, dtau = np.zeros(3), np.zeros(3)
     if outer == OUTER_NONE:
         torque_sine(ref, t, tau, dtau)
         for j in range(3):
             ref_out[j] = tau[j]
         torque_loop_currents(inner, gains, act, air, q, qd, pa, pb, ps, tau, dtau, i_out)
         return OK
-    x_d, xd_d, xdd_d, raw = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     po = G[K[AT_OUTER] : K[AT_OUTER] + 6]
     if outer == OUTER_HYBRID:
         fn = table_circle(ref, t, x_d, xd_d, xdd_d)

@@ -344,9 +344,10 @@ def solve(a, rhs, out):
 
 
 @kernel
-def solve_free(mass, rhs, free, out):
-    """out = M^-1 rhs on the free joints (``free[j]`` = 1), 0 on the locked ones: Cholesky of
-    the 3x3 M whose locked rows and columns are replaced by the identity's (M is positive definite)."""
+def solve_free(mass, rhs, free):
+    """M^-1 rhs on the free joints (``free[j]`` != 0), 0 on the locked ones, as a tuple (``rhs``
+    and ``free``: 3 values each): Cholesky of the 3x3 M whose locked rows and columns are
+    replaced by the identity's (M is positive definite)."""
     f0, f1, f2 = free[0] != 0.0, free[1] != 0.0, free[2] != 0.0
     m00 = mass[0, 0] if f0 else 1.0
     m11 = mass[1, 1] if f1 else 1.0
@@ -363,6 +364,6 @@ def solve_free(mass, rhs, free, out):
     y0 = (rhs[0] if f0 else 0.0) / l00  # L y = rhs, then L^T x = y
     y1 = ((rhs[1] if f1 else 0.0) - l10 * y0) / l11
     y2 = ((rhs[2] if f2 else 0.0) - l20 * y0 - l21 * y1) / l22
-    out[2] = y2 / l22
-    out[1] = (y1 - l21 * out[2]) / l11
-    out[0] = (y0 - l10 * out[1] - l20 * out[2]) / l00
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    return (y0 - l10 * x1 - l20 * x2) / l00, x1, x2

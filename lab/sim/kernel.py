@@ -183,15 +183,15 @@ def table_force(P, RB, q, qd, f):
 
 
 #: rows of the scratch's vectors (:func:`scratch`): zero stays zero
-V_TAU, V_BIAS, V_QDD, V_F, V_POS, V_ZERO = range(6)
+V_BIAS, V_F, V_POS, V_ZERO = range(4)
 
 
 @kernel
 def scratch(n_x):
     """The scratch arrays of :func:`derivative_in` and :func:`rk4_in` for ``n_x`` states: the RK4
     stages (5 x n_x: k1..k4, z), the bodies' poses (lab.model.rigid_body), the mass matrix and
-    the tip Jacobian (2 x 3 x 3), the motion's vectors (V_TAU..V_ZERO)."""
-    return np.zeros((5, n_x)), np.zeros((N + 1, POSE)), np.zeros((2, 3, 3)), np.zeros((6, 3))
+    the tip Jacobian (2 x 3 x 3), the motion's vectors (V_BIAS..V_ZERO)."""
+    return np.zeros((5, n_x)), np.zeros((N + 1, POSE)), np.zeros((2, 3, 3)), np.zeros((4, 3))
 
 
 @kernel
@@ -202,28 +202,30 @@ def motion(P, RB, S, dx):
 
 @kernel
 def motion_in(P, RB, S, dx, W):
-    """:func:`motion` with the scratch ``W`` of :func:`scratch`."""
+    """:func:`motion` with the scratch ``W`` of :func:`scratch` (the joint torques as tuples:
+    every array view made here costs a reference count up and down)."""
     if P[N_FREE] == 0:
         return
-    pose, vecs = W[1], W[3]
+    pose, mass, vecs = W[1], W[2][0], W[3]
     q, qd = S[S_Q : S_Q + 3], S[S_QD : S_QD + 3]
-    tau, bias, qdd, f, pos, zero = vecs[V_TAU], vecs[V_BIAS], vecs[V_QDD], vecs[V_F], vecs[V_POS], vecs[V_ZERO]
-    mass, jac = W[2][0], W[2][1]
-    for j in range(N):
-        tau[j] = S[S_TAIR + j] + S[S_TEXT + j]
+    tau = (S[S_TAIR] + S[S_TEXT], S[S_TAIR + 1] + S[S_TEXT + 1], S[S_TAIR + 2] + S[S_TEXT + 2])
     bodies(RB, q, pose)  # once: the table and the dynamics share the poses
     if P[TABLE] != 0.0:
+        pos, f, jac = vecs[V_POS], vecs[V_F], W[2][1]
         tip_of_bodies(pose, pos, jac)
         _table_force_of(P, pos, jac, qd, f)
-        for j in range(N):
-            tau[j] += jac[0, j] * f[0] + jac[1, j] * f[1] + jac[2, j] * f[2]
+        tau = (
+            tau[0] + (jac[0, 0] * f[0] + jac[1, 0] * f[1] + jac[2, 0] * f[2]),
+            tau[1] + (jac[0, 1] * f[0] + jac[1, 1] * f[1] + jac[2, 1] * f[2]),
+            tau[2] + (jac[0, 2] * f[0] + jac[1, 2] * f[1] + jac[2, 2] * f[2]),
+        )
+    bias = vecs[V_BIAS]
     mass_of_bodies(RB, pose, mass)
-    rnea(RB, pose, qd, zero, 1.0, bias)
+    rnea(RB, pose, qd, vecs[V_ZERO], 1.0, bias)
+    free = (P[FREE], P[FREE + 1], P[FREE + 2])
+    qdd = solve_free(mass, (tau[0] - bias[0], tau[1] - bias[1], tau[2] - bias[2]), free)
     for j in range(N):
-        tau[j] -= bias[j]
-    solve_free(mass, tau, P[FREE : FREE + 3], qdd)
-    for j in range(N):
-        if P[FREE + j]:
+        if free[j]:
             dx[j] = qd[j]
             dx[3 + j] = qdd[j]
 
