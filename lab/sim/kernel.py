@@ -18,8 +18,9 @@ Python with its hooks in between (slowly, see ``lab.sim.plant``).
 The derivative runs four times an RK4 step, so it allocates nothing and calls little: its
 scratch arrays (:func:`scratch`) are made once a run (:func:`rk4_in`, the compiled tick), and
 it calls an effect's hook only where the effect implements it (:data:`HOOK_BITS`). Each array
-handed to a compiled function that is not inlined costs a reference count up and down
-(atomic operations, about 10 ns the pair): that, not the arithmetic, was most of its time.
+(or view) handed to a compiled function that is not inlined costs a reference count up and
+down (atomic operations, about 10 ns the pair, more than most stages' arithmetic), so the hot
+path passes tuples of floats where it can.
 """
 
 from __future__ import annotations
