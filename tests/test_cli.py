@@ -349,3 +349,22 @@ def test_current_below_one_dac_code_is_a_usage_error(tmp_path):
     assert len(proc.stderr.splitlines()) == 1, proc.stderr
     assert "current_ma" in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_progress_percentage_follows_the_simulated_time(tmp_path, monkeypatch, capsys):
+    """Issue 14: the progress line said 68 % at t = 2.6 of 3 s (the percentage counted the ticks
+    before the chunk just run, t those after it). Every line's percentage is 100 t / duration."""
+    import re
+
+    from lab.__main__ import main
+    from lab.sim import simulator
+
+    monkeypatch.setattr(simulator, "PROGRESS_AFTER_S", 0.0)  # report from the first chunk on
+    out = tmp_path / "run.csv"
+    args = ["simulate", "torque_sine", "--out", str(out), "--plant", "ideal", "--duration", "3", "--set", "rate_hz=2000"]
+    assert main(args) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("simulating:")]
+    assert lines
+    for line in lines:
+        t, duration, pct = map(float, re.match(r"simulating: t = ([\d.]+) of ([\d.]+) s \((\d+) %\)", line).groups())
+        assert duration == 3.0 and abs(pct - 100.0 * t / duration) <= 0.5 + 100.0 * 0.05 / duration, line

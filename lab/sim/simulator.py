@@ -256,7 +256,7 @@ class Simulator:
                 if progress and time.monotonic() >= next_report:
                     next_report += 2.0
                     print(
-                        f"simulating: t = {sim.t:.1f} of {n_ticks / self.rate_hz:g} s ({100.0 * k / n_ticks:.0f} %), "
+                        f"simulating: t = {sim.t:.1f} of {n_ticks / self.rate_hz:g} s ({100.0 * (k + m) / n_ticks:.0f} %), "
                         f"{time.monotonic() - start_s:.0f} s of wall time",
                         file=sys.stderr,
                         flush=True,
