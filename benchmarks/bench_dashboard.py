@@ -641,6 +641,8 @@ def run_case(n: int, args: argparse.Namespace, modes: list[str]) -> dict:
         if result is not None and args.gc_stats:
             result["gc"] = gc_summary(text, *result["window"])
         errors = [ln for ln in text.splitlines() if "Traceback" in ln or "Error" in ln]
+        for line in [ln for ln in text.splitlines() if ln.startswith("lab: ") and "session" in ln][-2:]:
+            print(f"  server: {line}")  # its 30 s summaries: display rate, a loop pass's time and drawing
         log.close()
         if errors:
             print(f"  server log {log.name}: {len(errors)} error lines, first: {errors[0][:200]}")

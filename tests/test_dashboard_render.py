@@ -259,7 +259,7 @@ def test_the_server_prints_a_summary_line():
         summary = lines[-1]
         assert re.search(
             r"^lab: 1 session \(torque_sine 1\), worst \d\.\d{3}× real time, display \d+ Hz, "
-            r"CPU \d+ % of a core, RSS \d+ MB$",
+            r"a pass [\d.]+ ms \(stepping [\d.]+ ms, [\d.]+ ms of drawing CPU\), CPU \d+ % of a core, RSS \d+ MB$",
             summary.strip(),
         ), summary
     finally:

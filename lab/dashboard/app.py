@@ -31,7 +31,7 @@ from lab.dashboard.engine import DISPLAY_EVERY, DISPLAY_SECONDS, RECORD_SECONDS,
 from lab.dashboard.intake import guard_values
 from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
 from lab.dashboard.lesson_panel import LessonPanel
-from lab.dashboard.render import FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
+from lab.dashboard.render import LAG_S, FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
 from lab.dashboard.settings import MODE_LABELS, MODES, OUTER_LABELS, PRESETS, RANGES, REBUILD, Settings, shown
 from lab.dashboard.teacher import Teacher
 from lab.diagnosis.model import plant_known
@@ -40,9 +40,9 @@ from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 from lab.sim.mystery import seed_among
 
-#: A pass steps every session by the wall time since the last (10 ticks at 500 Hz): each step has a fixed
-#: cost in Python around the compiled ticks (about 30 us), paid 50 times a second instead of 200, and
-#: the pages, drawn at 30 Hz at most, still see a new state every frame.
+#: A pass steps every session by the wall time since the last (10 ticks at 500 Hz): each step costs
+#: Python around its compiled ticks and GIL hand-overs between the threads, paid 50 times a second
+#: (not 200), and the pages, drawn at 24 Hz at most, still see a new state every frame.
 STEP_PERIOD_S = 0.02
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
 STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
@@ -709,6 +709,8 @@ class LabServer:
             traceback.print_exc()
         clock = self.clock = FrameClock()
         self.frames_dropped = 0
+        #: since the last summary: the passes' wall seconds, the steps' wall seconds, the drawing's CPU seconds, passes
+        self.loop_stats = np.zeros(4)
         last = time.perf_counter()
         usage_at = (last, *process_usage())  # (wall, CPU s, RSS MB) at the last summary
         while self._running:
@@ -717,25 +719,32 @@ class LabServer:
             with self._lock:
                 sessions = dict(self.sessions)
             pending = {self._pool.submit(self._step, view, dt) for view in sessions.values()}
+            steps = list(pending)
+            cpu0 = time.thread_time()
             self._draw(sessions, now, time.perf_counter() + STEP_PERIOD_S)  # while the pool steps
             while pending:
                 _, pending = wait(pending, timeout=1.0 / clock.min_hz)
                 if pending:
                     self._draw(sessions, time.perf_counter(), 0.0)  # the late pages only
             busy = time.perf_counter() - now
-            clock.account(busy, dt)
+            # the display's rate follows how long the pool took to step every session (drawing
+            # slows that down through the GIL): a pass that drew until its end is not "busy"
+            stepped = max((f.result() for f in steps), default=now) - now
+            self.loop_stats += (busy, stepped, time.thread_time() - cpu0, 1)
+            clock.account(stepped if busy <= LAG_S else busy, dt)
             if now - usage_at[0] >= self.summary_every_s:
                 usage_at = self._summary(sessions, usage_at)
             time.sleep(max(0.0, STEP_PERIOD_S - busy))
 
-    def _step(self, view: SessionView, dt: float) -> None:
-        """One session's ticks for ``dt`` of wall time (on a pool thread); its failure never takes the server down."""
-        if view.client.client_id not in self.sessions:
-            return  # its tab closed meanwhile
-        try:
-            view.tick(dt)
-        except Exception:
-            traceback.print_exc()
+    def _step(self, view: SessionView, dt: float) -> float:
+        """One session's ticks for ``dt`` of wall time (on a pool thread); its failure never takes
+        the server down. Returns when it finished (perf_counter)."""
+        if view.client.client_id in self.sessions:  # else its tab closed meanwhile
+            try:
+                view.tick(dt)
+            except Exception:
+                traceback.print_exc()
+        return time.perf_counter()
 
     def _draw(self, sessions: dict, now: float, until: float) -> None:
         """Render the due frames, most overdue first, until ``until`` (perf_counter); late ones always."""
@@ -760,6 +769,13 @@ class LabServer:
         if ratios:
             parts.append(f"worst {min(ratios):.3f}× real time")
         parts.append(f"display {self.clock.hz:.0f} Hz")
+        busy_s, stepped_s, draw_cpu_s, passes = self.loop_stats
+        if passes:
+            parts.append(
+                f"a pass {1e3 * busy_s / passes:.1f} ms (stepping {1e3 * stepped_s / passes:.1f} ms, "
+                f"{1e3 * draw_cpu_s / passes:.1f} ms of drawing CPU)"
+            )
+        self.loop_stats[:] = 0.0
         parts.append(f"CPU {100 * (cpu - since[1]) / max(wall - since[0], 1e-9):.0f} % of a core")
         parts.append(f"RSS {rss_mb:.0f} MB")
         if self.frames_dropped:
