@@ -407,7 +407,7 @@ band {e(str(where["band_hz"]))} Hz, condition: {e(str(where["condition"]))}.</p>
 held-out test would expect if it were there (z = &Sigma;d<sup>2</sup> / (2 sd), from the noise algebra):
 below {Z_CRIT:g} on every joint, the runs could not have shown it.</p>
 <table><tr><th>effect</th><th>smallest plausible size</th><th>expected z</th><th>detectable on joints</th></tr>{cov_rows}</table>
-<table><tr><th>the runs exercise</th><th></th></tr>{exercised}</table>
+<table><tr><th>the runs exercise</th><th>how much</th></tr>{exercised}</table>
 <h2>Method</h2>
 <ul>
 <li><b>Chamber level</b> (valve flow and chamber): from the start of every 0.5 s window, the six chamber
