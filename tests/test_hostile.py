@@ -237,6 +237,34 @@ def test_a_closed_tab_cancels_its_diagnosis_and_its_folder_stays_gone(lab):
     assert view.engine.last_diagnosis is None
 
 
+def test_a_class_pressing_diagnose_at_once_queues_for_the_servers_slots(lab, monkeypatch):
+    """DIAGNOSES_AT_ONCE run together server-wide (a diagnosis takes a core and up to ~0.8 GB);
+    the next session says it waits, and runs when a slot frees."""
+    import lab.diagnosis.core as core
+
+    release, started = threading.Event(), []
+
+    def held_diagnosis(runs, out_dir=None, progress=None, known=()):
+        started.append(out_dir)
+        release.wait(30.0)
+        raise ValueError("stopped by the test")
+
+    monkeypatch.setattr(core, "diagnose", held_diagnosis)
+    monkeypatch.setattr(dp, "_SLOTS", threading.BoundedSemaphore(1))
+    monkeypatch.setattr(dp, "DIAGNOSES_AT_ONCE", 1)
+    with session(lab) as (b1, v1), session(lab) as (b2, v2):
+        for b, v in ((b1, v1), (b2, v2)):
+            _diagnosable(b, v)
+        v1.diagnose.start()
+        _wait(lambda: len(started) == 1, 10.0, "the first diagnosis to start")
+        v2.diagnose.start()
+        _wait(lambda: "waiting" in v2.diagnose.progress.content, 10.0, "the second to say it waits")
+        assert "1 waiting, 1 at a time" in v2.diagnose.progress.content and len(started) == 1
+        release.set()
+        _wait(lambda: len(started) == 2, 10.0, "the second to start once the first is done")
+        _wait(lambda: not v1.diagnose.busy and not v2.diagnose.busy, 10.0, "both to finish")
+
+
 def test_sigterm_removes_the_folders_and_the_banner_names_the_bound_port(tmp_path):
     stale = tmp_path / "lab-diagnose-999999999-old"  # a pid no process has: a dead server's folder
     (stale / "runs").mkdir(parents=True)

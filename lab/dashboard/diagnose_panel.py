@@ -30,6 +30,12 @@ MAX_SESSION_BYTES = 100_000_000  #: bytes on disk per session (12 runs of 40 s a
 MAX_ZIP_ENTRIES = 2 * MAX_RUNS  #: entries of one zip, counted from its end record before anything is read
 MAX_ZIP_BYTES = MAX_SESSION_BYTES  #: bytes one zip may unpack to, counted as it is read
 FOLDER_PREFIX = f"lab-diagnose-{os.getpid()}-"  #: this server's session folders in the temp directory
+#: Diagnoses that run at once, server-wide: one takes a core and up to ~0.8 GB for a few to tens of
+#: seconds, so a class pressing Diagnose together queues (the simulations keep the other core)
+DIAGNOSES_AT_ONCE = max(1, (os.cpu_count() or 2) - 1)
+_SLOTS = threading.BoundedSemaphore(DIAGNOSES_AT_ONCE)
+_QUEUE_LOCK = threading.Lock()
+_queued = 0  #: sessions waiting for a slot
 _CHUNK = 1 << 16
 _FIGURE = re.compile(r'<img src="data:image/png;base64,([A-Za-z0-9+/=]+)" alt="([^"]*)"')
 _NAME = re.compile(r"^[A-Za-z0-9_.\- ]{1,120}$")
@@ -273,13 +279,33 @@ class DiagnosePanel:
             raise _Cancelled
         self.progress.content = f"*{msg}*"
 
+    def _wait_for_a_slot(self) -> None:
+        """Take one of the server's DIAGNOSES_AT_ONCE slots, saying meanwhile how many wait; a
+        session closed while it waits leaves the queue (_Cancelled)."""
+        global _queued
+        with _QUEUE_LOCK:
+            _queued += 1
+        try:
+            while not _SLOTS.acquire(timeout=0.5):
+                self._say(
+                    f"waiting: other sessions' diagnoses run first ({_queued} waiting, "
+                    f"{DIAGNOSES_AT_ONCE} at a time on this server)"
+                )
+        finally:
+            with _QUEUE_LOCK:
+                _queued -= 1
+
     def _work(self, runs: list[Path]) -> None:
         from lab.diagnosis.core import diagnose
 
         out = self.folder / "out"
         try:
-            # against the plant the student knows, not the paper's ideal
-            result = diagnose(runs, out_dir=out, progress=self._say, known=self.view.known_effects())
+            self._wait_for_a_slot()
+            try:
+                # against the plant the student knows, not the paper's ideal
+                result = diagnose(runs, out_dir=out, progress=self._say, known=self.view.known_effects())
+            finally:
+                _SLOTS.release()
             if self.closed:
                 raise _Cancelled
         except _Cancelled:
