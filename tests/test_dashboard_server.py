@@ -304,8 +304,14 @@ def test_a_teachers_mystery_seed_in_lesson_5_hides_an_effect_the_lesson_can_show
             view.start_mystery(seed)
             assert view.engine.settings.mystery_seed == seed  # the free lab: the seed as given
         five = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 5)
-        view.lesson.open(five)
+        view.lesson.open(five)  # a mystery started before the class opens lesson 5 stays, moved on
         effects = view.lesson.lesson.mystery_effects
+        kept = view.engine.settings.mystery_seed
+        assert kept > 7 and draw_mystery(kept).effect in effects
+        one = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 1)
+        view.lesson.open(one)  # lesson 1 needs the plain plant
+        assert view.engine.settings.mystery_seed == -1 and "taken out" in view.diagnose.mystery_text.content
+        view.lesson.open(five)
         for seed in (0, 7):
             view.start_mystery(seed)
             chosen = view.engine.settings.mystery_seed

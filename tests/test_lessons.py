@@ -218,7 +218,7 @@ def _panel(lessons):
         restart=lambda settings, mystery_seed: applied.append(("restart", settings)),
         apply=lambda settings: applied.append(("apply", settings)),
         lock=Lock(),
-        engine=None,
+        engine=SimpleNamespace(settings=SimpleNamespace(mystery_seed=-1)),
     )
     return LessonPanel(view, lessons), gui.handles, applied
 

@@ -13,6 +13,7 @@ import time
 from dataclasses import asdict, dataclass
 
 from lab.dashboard.settings import complete, describe
+from lab.sim.mystery import seed_among
 
 FREE_LAB = "— free lab (no lesson) —"
 STEP_BUTTONS = ("Previous", "Apply this step", "Next")
@@ -90,9 +91,16 @@ class LessonPanel:
     # --- actions ------------------------------------------------------------------------------
 
     def open(self, index: int | None) -> None:
-        """Open a lesson (None: the free lab) at its first step, from its own starting settings."""
+        """Open a lesson (None: the free lab) at its first step, from its own starting settings. A
+        mystery plant running (the teacher may start one before the class opens lesson 5) stays
+        in a lesson that hides one (moved to an effect it can show, :func:`seed_among`); any other
+        lesson starts without it."""
         self.index, self.step = index, 0
-        self.view.restart(self.baseline(), mystery_seed=-1)
+        seed, les = self.view.engine.settings.mystery_seed, self.lesson
+        keep = seed >= 0 and les is not None and bool(les.mystery_effects)
+        self.view.restart(self.baseline(), mystery_seed=seed_among(seed, les.mystery_effects) if keep else -1)
+        if seed >= 0 and not keep:
+            self.view.diagnose.mystery_text.content = "*The mystery plant was taken out: this lesson needs the plain plant.*"
         self._show()
         if self.lesson:
             self.feedback.content = f"*Lesson {self.lesson.number} started from its own settings.*"
