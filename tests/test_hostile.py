@@ -265,6 +265,28 @@ def test_a_class_pressing_diagnose_at_once_queues_for_the_servers_slots(lab, mon
         _wait(lambda: not v1.diagnose.busy and not v2.diagnose.busy, 10.0, "both to finish")
 
 
+def test_a_server_open_to_the_network_prints_the_address_students_type():
+    """--host 0.0.0.0 (a classroom): the links name this machine's network address, not localhost."""
+    from lab.dashboard.app import network_address
+
+    proc = subprocess.Popen(
+        [sys.executable, "server.py", "--host", "0.0.0.0", "--port", str(_free_port())],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if "teacher's page" in line:
+                break
+        banner, teacher = lines[-2], lines[-1]
+        address = network_address()
+        assert address != "localhost" and f"http://{address}:" in banner and f"http://{address}:" in teacher, lines
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
 def test_sigterm_removes_the_folders_and_the_banner_names_the_bound_port(tmp_path):
     stale = tmp_path / "lab-diagnose-999999999-old"  # a pid no process has: a dead server's folder
     (stale / "runs").mkdir(parents=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -47,6 +48,8 @@ STEP_PERIOD_S = 0.02
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
 STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
 GIL_SWITCH_S = 0.0005  #: Python's GIL switch interval while the lab runs [s] (sys.setswitchinterval)
+#: Seats of one server by default: a class (issue 10's 30 sessions keep real time on 2 cores)
+MAX_SESSIONS = 30
 MAX_CATCH_UP_S = 0.3  #: a session that falls behind more than this skips ahead instead of racing
 FORCE_ARROW_M_PER_N = 0.001  #: 10 cm of arrow per 100 N
 FORCE_ARROW_OFFSETS_M = (-0.03, 0.03, 0.06)  #: across the view from the tip: command, sensor, estimate
@@ -591,6 +594,17 @@ def _percent(value: float, of: float) -> str:
     return f"{100 * value / of:.0f} %" if of > 1e-6 else "– (amplitude 0)"
 
 
+def network_address() -> str:
+    """This machine's address on its network, where the students' browsers reach a server bound
+    to 0.0.0.0 (the interface the route to the outside leaves by; no packet is sent), else its name."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("192.0.2.1", 9))  # TEST-NET-1: only the routing table is asked
+            return s.getsockname()[0]
+        except OSError:
+            return socket.gethostname()
+
+
 def warm_core() -> float:
     """Run a few ticks of a throwaway session so the compiled tick is compiled (or read from its
     cache) before the first tab waits for it; the seconds it took."""
@@ -629,7 +643,7 @@ class LabServer:
     """
 
     def __init__(
-        self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = 12, teacher_port: int | None = None
+        self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = MAX_SESSIONS, teacher_port: int | None = None
     ) -> None:
         self.max_sessions = max_sessions
         sweep_stale_folders()
@@ -665,8 +679,10 @@ class LabServer:
             if seated:
                 self._seating.add(cid)
         if not seated:
+            n = self.max_sessions
             client.gui.add_markdown(
-                f"**The lab is full** (all {self.max_sessions} seats are taken). Please try again in a few minutes."
+                f"**The lab is full** ({'its one seat is' if n == 1 else f'all {n} seats are'} taken). "
+                "Please try again in a few minutes."
             )
             client.add_notification("The lab is full", "Every seat is taken; please try again shortly.", color="yellow")
             return
@@ -804,7 +820,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; 0.0.0.0 for a classroom)")
     ap.add_argument("--port", type=int, default=8080, help="port (default 8080)")
-    ap.add_argument("--max-sessions", type=int, default=12, help="how many browser tabs may run at once (default 12)")
+    ap.add_argument(
+        "--max-sessions", type=int, default=MAX_SESSIONS, help=f"how many browser tabs may run at once (default {MAX_SESSIONS})"
+    )
     ap.add_argument(
         "--summary-every", type=float, default=SUMMARY_EVERY_S, metavar="S", help="a load summary line every S s (default 30)"
     )
@@ -827,7 +845,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     lab = LabServer(args.host, args.port, args.max_sessions, teacher_port)
     lab.summary_every_s = args.summary_every
-    host = "localhost" if args.host in ("127.0.0.1", "0.0.0.0") else args.host
+    host = {"127.0.0.1": "localhost", "0.0.0.0": network_address()}.get(args.host, args.host)
     port = lab.server.get_port()  # viser moves to the next free port when this one is taken
     print(f"pneumatic-lab dashboard at http://{host}:{port} (bound to {args.host}); Ctrl-C stops it", flush=True)
     print(f"teacher's page (keep this link to yourself): {lab.teacher.url(host)}", flush=True)
