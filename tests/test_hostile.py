@@ -237,6 +237,18 @@ def test_a_closed_tab_cancels_its_diagnosis_and_its_folder_stays_gone(lab):
     assert view.engine.last_diagnosis is None
 
 
+def test_runs_the_diagnosis_refuses_are_named_as_the_student_named_them(lab):
+    rec = recording(600)
+    with session(lab) as (browser, view):
+        put(browser, view, "edited.json", rec["nonlinear.json"].replace(b"nonlinear.csv", b"edited.csv"))
+        put(browser, view, "edited.csv", rec["nonlinear.csv"][:-40] + b"\n")  # its last row cut short
+        _wait(lambda: len(view.diagnose.runs()) == 1, 20.0, "the run to arrive")
+        view.diagnose.start()
+        _wait(lambda: "Not diagnosed" in view.diagnose.result.content, 60.0, "the refusal in the panel")
+        shown = view.diagnose.result.content + " ".join(notices(browser, "Not diagnosed"))
+        assert "edited.csv" in shown and str(view.diagnose.folder) not in shown, shown
+
+
 def test_a_class_pressing_diagnose_at_once_queues_for_the_servers_slots(lab, monkeypatch):
     """DIAGNOSES_AT_ONCE run together server-wide (a diagnosis takes a core and up to ~0.8 GB);
     the next session says it waits, and runs when a slot frees."""

@@ -146,6 +146,14 @@ class DiagnosePanel:
     def _refuse(self, why: str) -> None:
         self.view.client.add_notification("File refused", why, color="red", auto_close_seconds=8.0)
 
+    def _not_diagnosed(self, why: str) -> None:
+        """A diagnosis that refused the runs: why, in the panel and notified, naming the files as the
+        student named them (not the server's folder)."""
+        why = why.replace(f"{self.runs_dir}{os.sep}", "")
+        self.progress.content = ""
+        self.result.content = f"**Not diagnosed:** {html.escape(why)}. Clear the runs and add them again without that file."
+        self.view.client.add_notification("Not diagnosed", why, color="red", auto_close_seconds=8.0)
+
     def add_file(self, name: str, content: bytes) -> None:
         """Keep one uploaded file (a CSV, a JSON sidecar, or a zip of them); a refusal is notified
         once and keeps nothing of that upload."""
@@ -311,11 +319,9 @@ class DiagnosePanel:
         except _Cancelled:
             pass
         except (LabError, ValueError) as e:
-            self.progress.content = ""
-            self._refuse(str(e).splitlines()[0])
+            self._not_diagnosed(str(e).splitlines()[0])
         except Exception as e:  # the server carries on whatever a diagnosis does
-            self.progress.content = ""
-            self._refuse(f"the diagnosis failed: {e}")
+            self._not_diagnosed(f"the diagnosis failed: {e}")
         else:
             self.progress.content = "*done*"
             self.view.engine.last_diagnosis = result  # what a lesson's objective reads
