@@ -114,13 +114,14 @@ def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():
     ]
     diagnosis = {
         "verdict": {"effect": "friction", "joints": [1], "shrink": 0.8},
-        "nominal": {"model": "bench plant"},
+        "nominal": {"model": "bench plant", "known": [{"effect": "friction", "spec": "friction", "params": {"coulomb_nm": 1}}]},
         "candidates": [
             {"effect": "friction", "joints": [1], "gap_before": 1.0, "gap_after": 0.2, "shrink": 0.8, "significant": True}
         ],
     }
     page = report_html(asdict(engine.settings), [run], lessons, checks, diagnosis)
     assert page.count("<img") == 1 and "frequency [Hz]" in page and "Verdict: friction" in page
+    assert "Compared against: bench plant; known effects: friction" in page and "{" not in page.split("Compared")[1][:80]
     assert "Nonlinear peak error 9 %" in page and page.count("not checked") == len(lessons) - 1
     assert "http://" not in page and "https://" not in page  # offline: nothing to fetch
 

@@ -92,6 +92,12 @@ def _where(where: dict) -> str:
     return ", ".join(parts + ([where["condition"]] if where.get("condition") else []))
 
 
+def compared_against(nominal: dict) -> str:
+    """diagnosis.json's ``nominal`` entry in words: the baseline model and its known effects."""
+    known = ", ".join(k.get("spec", k.get("effect", "?")) for k in nominal.get("known", [])) or "none"
+    return f"{nominal.get('model', 'the nominal model')}; known effects: {known}"
+
+
 class DiagnosePanel:
     """Built inside a tab of a :class:`~lab.dashboard.app.SessionView`.
 
@@ -338,15 +344,10 @@ class DiagnosePanel:
         v = result["verdict"]
         where = result.get("where", {})
         nominal = result.get("nominal") or {}
-        known = ", ".join(k.get("spec", k.get("effect", "?")) for k in nominal.get("known", [])) or "none"
         joints = ", ".join(map(str, v["joints"])) or "-"
         self.result.content = (
             f"### Verdict: **{v['effect']}** (joints {joints}, shrink {v.get('shrink', 0.0):.2f})\n\n"
-            + (
-                f"**Compared against:** {nominal.get('model', 'the nominal model')}; known effects: {known}.\n\n"
-                if nominal
-                else ""
-            )
+            + (f"**Compared against:** {compared_against(nominal)}.\n\n" if nominal else "")
             + f"**Where:** {_where(where)}\n\n**Gap** ({result['gap']['metric']}): {result['gap']['total']:.3f} · "
             f"validation: {result['validation']}"
             + "".join(

@@ -20,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from lab.dashboard.diagnose_panel import compared_against  # noqa: E402
 from lab.dashboard.settings import SESSION_OWN, SETTING_WORDS, describe, shown_value  # noqa: E402
 
 MODE_TITLES = {
@@ -173,7 +174,7 @@ def report_html(
         v = diagnosis["verdict"]
         nominal = diagnosis.get("nominal")
         if nominal:
-            parts.append(f"<p>Compared against: {e(str(nominal))}</p>")
+            parts.append(f"<p>Compared against: {e(compared_against(nominal))}</p>")
         parts.append(
             f"<p><b>Verdict: {e(str(v['effect']))}</b> (joints {e(', '.join(map(str, v.get('joints', []))) or '-')}, "
             f"shrink {v.get('shrink', 0.0):.2f})</p>"
