@@ -27,6 +27,21 @@ def changes(engine) -> list[str]:
     ]
 
 
+PARTS = {"torque": "part 1, the 5 Hz torque sine", "trajectory": "part 2, the five-pose trajectory"}
+
+
+def _part(engine, part: str, ok: bool, said: str):
+    """One part's check: met parts are kept (engine.lesson_state) and the objective is met once both are."""
+    if not ok:
+        return False, said + "."
+    met = engine.lesson_state.setdefault("lesson6_met", {})
+    met[part] = said
+    other = next(p for p in PARTS if p != part)
+    if other in met:
+        return True, f"both parts: {met['torque']}; {met['trajectory']}."
+    return False, f"Part {list(PARTS).index(part) + 1} of 2 met: {said}. Now {PARTS[other]}."
+
+
 def objective(engine):
     s = engine.settings
     if not (s.valve_dynamics and s.driver_limit_ma == 10.0 and s.friction):
@@ -38,20 +53,14 @@ def objective(engine):
         rel, first = torque_peak_pct(engine)
         if rel is None:
             return False, first
-        ok = rel < TORQUE_TARGET_PCT
-        return (
-            ok,
-            f"5 Hz nonlinear peak error {rel:.1f} % (target < {TORQUE_TARGET_PCT:g} %) with {len(changed)} change(s): {', '.join(changed) or 'none'}.",
-        )
+        said = f"5 Hz nonlinear peak error {rel:.1f} % (target < {TORQUE_TARGET_PCT:g} %) with {len(changed)} change(s): {', '.join(changed) or 'none'}"
+        return _part(engine, "torque", rel < TORQUE_TARGET_PCT, said)
     if s.mode == "trajectory":
         if engine.t < 5.0:
             return False, "Let the arm run a few poses first."
         rms = engine.tracking_errors_deg()
-        ok = max(rms) < TRACK_TARGET_DEG
-        return (
-            ok,
-            f"RMS {', '.join(f'{v:.2f}°' for v in rms)} (target < {TRACK_TARGET_DEG:g}°) with {len(changed)} change(s): {', '.join(changed) or 'none'}.",
-        )
+        said = f"RMS {', '.join(f'{v:.2f}°' for v in rms)} (target < {TRACK_TARGET_DEG:g}°) with {len(changed)} change(s): {', '.join(changed) or 'none'}"
+        return _part(engine, "trajectory", max(rms) < TRACK_TARGET_DEG, said)
     return False, "The challenge has two parts: the torque sine at 5 Hz, and the five-pose trajectory."
 
 

@@ -523,6 +523,8 @@ from lab.lessons import discover_lessons  # noqa: E402
 LESSONS = {les.number: les for les in discover_lessons()}
 #: (lesson, step index) -> the student's own changes after applying that step, then a check
 STUDENT = {(6, 0): {K_LABEL: 120.0}, (6, 1): {"Slotine-Li Λ [1/s]": 16.0}}
+#: what the check says when the student's tuning after a step meets a part of the objective, not all of it
+PART_MET = {(6, 0): "Not yet. Part 1 of 2 met"}
 MYSTERY_SEEDS = (2, 3, 5)  #: lesson 5: friction on J1, a supply droop, heat transfer on J3 (lab.sim.mystery)
 _class: dict = {}
 
@@ -569,14 +571,14 @@ def _sim_time(server) -> float:
     return _seat(server)["sim_time_s"]
 
 
-def _check_until_done(page, timeout_s: float) -> str:
-    """Press "Check my objective" every few seconds until it says Done! (or the time is up)."""
+def _check_until_done(page, timeout_s: float, done: str = "Done!") -> str:
+    """Press "Check my objective" every few seconds until it says ``done`` (or the time is up)."""
     deadline = time.monotonic() + timeout_s
     while True:
         _click(page, "Check my objective")
         page.wait_for_timeout(500)
         text = _wait_until(page, lambda: _feedback(page), 5.0, "the verdict")
-        if text.startswith("Done!") or time.monotonic() > deadline:
+        if text.startswith(done) or time.monotonic() > deadline:
             return text
         page.wait_for_timeout(2000)
 
@@ -639,7 +641,7 @@ def _follow(page, server, number: int, shots: Path | None = None, seed: int | No
             for label, value in STUDENT.get((number, k), {}).items():
                 _set_slider(page, label, value)
             if (number, k) in STUDENT and k < len(les.steps) - 1:
-                out["checks"].append(_check_until_done(page, 60.0))
+                out["checks"].append(_check_until_done(page, 60.0, PART_MET.get((number, k), "Done!")))
         out["checks"].append(_check_until_done(page, 60.0))
     seat = _seat(server)
     out["judged"] = seat["last_checks"][str(number)]["settings"]
@@ -660,7 +662,8 @@ def test_one_tab_works_through_every_lesson_in_order(browser, server, shots):
         results = {}
         for number in LESSONS:
             results[number] = _follow(page, server, number, shots, seed=MYSTERY_SEEDS[0])
-            assert all(c.startswith("Done!") for c in results[number]["checks"]), (number, results[number])
+            assert all(c.startswith(("Done!", *PART_MET.values())) for c in results[number]["checks"]), (number, results[number])
+            assert results[number]["checks"][-1].startswith("Done!"), (number, results[number])
         _class["one_tab"] = results
         # every lesson started from its own settings, whatever the one before left
         for number, r in results.items():

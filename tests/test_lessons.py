@@ -66,7 +66,11 @@ def test_challenge_counts_changes():
     engine.update(k_tau_per_s=120.0)
     engine.advance(1500)
     ok, feedback = les.objective.check(engine)
-    assert ok and "1 change(s): K [1/s]" in feedback, feedback
+    assert not ok and "Part 1 of 2 met" in feedback and "1 change(s): K [1/s]" in feedback, feedback
+    engine.update(mode="trajectory", lambda_per_s=16.0)
+    engine.advance(4500)
+    ok, feedback = les.objective.check(engine)
+    assert ok and "both parts" in feedback and "2 change(s): K [1/s], Λ [1/s]" in feedback, feedback
 
 
 # --- a class goes through the lessons: each from its own baseline, its steps a path to its objective ---
@@ -104,11 +108,11 @@ def test_a_lessons_steps_lead_to_its_objective_whatever_came_before(number):
         assert not ok, (number, "met at the lesson's start", feedback)
     for k, step in enumerate(les.steps):
         engine.update(**step.settings)
-        if k < len(tuning):
+        if k < len(tuning):  # lesson 6: each part met in turn, the objective with the last
             engine.update(**tuning[k])
             engine.advance(int(SIM_S[number] * engine.rate_hz))
             ok, feedback = les.objective.check(engine)
-            assert ok, (number, k, feedback)
+            assert ok == (k == len(tuning) - 1) and (ok or f"Part {k + 1} of 2 met" in feedback), (number, k, feedback)
         elif k < len(les.steps) - 1:
             engine.advance(int(SIM_S[number] * engine.rate_hz))
             ok, feedback = les.objective.check(engine)
@@ -218,7 +222,7 @@ def _panel(lessons):
         restart=lambda settings, mystery_seed: applied.append(("restart", settings)),
         apply=lambda settings: applied.append(("apply", settings)),
         lock=Lock(),
-        engine=SimpleNamespace(settings=SimpleNamespace(mystery_seed=-1)),
+        engine=SimpleNamespace(settings=SimpleNamespace(mystery_seed=-1), lesson_state={}),
     )
     return LessonPanel(view, lessons), gui.handles, applied
 

@@ -128,6 +128,7 @@ class Engine:
         self.settings = settings or Settings()
         self.channels: list[Channel] = []
         self.last_diagnosis: dict | None = None  #: the Diagnose tab's last result for this session
+        self.lesson_state: dict = {}  #: what the open lesson's objective keeps between checks (cleared when one opens)
         self.rebuild()
 
     # --- construction -----------------------------------------------------------------------

@@ -96,6 +96,7 @@ class LessonPanel:
         in a lesson that hides one (moved to an effect it can show, :func:`seed_among`); any other
         lesson starts without it."""
         self.index, self.step = index, 0
+        self.view.engine.lesson_state.clear()
         seed, les = self.view.engine.settings.mystery_seed, self.lesson
         keep = seed >= 0 and les is not None and bool(les.mystery_effects)
         self.view.restart(self.baseline(), mystery_seed=seed_among(seed, les.mystery_effects) if keep else -1)
