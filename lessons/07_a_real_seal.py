@@ -103,7 +103,8 @@ LESSON = Lesson(
             {"mode": "hybrid_force", "force_n": 50.0, "friction": True},
         ),
         Step(
-            "Constant Coulomb friction misses the 7 bar loops by 2.6-3.9 N; adding the pressure term μ_L|A p| "
+            "Constant Coulomb friction misses the 7 bar loops by 2.6-8.3 N RMS (O-ring 2.64, NAP310 3.86, X-ring 8.28 N); "
+            "adding the pressure term μ_L|A p| "
             "removes 95-100 % of that gap. Press hard, where the chamber pressures run near P_s and P_atm, and "
             "watch the force estimate, which carries J⁻ᵀ τ_f.",
             {"mode": "hybrid_force", "force_n": 220.0, "friction": True},
