@@ -12,13 +12,16 @@ HEADLESS_EFFECTS = ("payload", "valve_dynamics", "friction")
 HEADLESS_SEED = 3
 #: What the student already knows of the bench plant, as ``--known`` effects (as the dashboard does)
 BENCH_KNOWN = ("valve_dynamics", "friction", "driver_limit:current_limit_ma=10")
-#: The effects a mystery started in this lesson hides: those the lesson's recordings show
-#: (measured with these steps, 10 s each: friction, a valve lag, a supply droop, heat transfer and
-#: a payload from steps 1-2; a flow saturation needs the hard sines of steps 4-6). Not drawn: a
-#: leak (closed-loop runs of 20 s move too little air through it: the diagnosis lists it as not
-#: exercised; the command line's closed-chamber valve tests show it) and a delay (a 2.2 ms delay on
-#: joint 2 behind the bench plant's 40 Hz spool was diagnosed none, measured with seed 0).
-LESSON_EFFECTS = ("friction", "valve_dynamics", "supply_pressure_drop", "heat_transfer", "payload", "flow_saturation")
+#: The effects a mystery started in this lesson hides: those the lesson's recordings show whenever
+#: the student presses "Add this session's recording" (a 10 s window ending anywhere from 10.5 to
+#: 35 s into each run, measured with the dashboard's engine: friction, a supply droop and a payload
+#: named in every window tried; a flow saturation once the hard sines of steps 4-6 are added). Not
+#: drawn: heat transfer on one joint (none in 3 of 6 trajectory windows ending at 22-35 s: only some
+#: phases of the tour show it), an extra valve lag (none in 1 of 3), a leak (closed-loop runs of
+#: 20 s move too little air through it: the diagnosis lists it as not exercised; the command line's
+#: closed-chamber valve tests show it) and a delay (a 2.2 ms delay on joint 2 behind the bench
+#: plant's 40 Hz spool was diagnosed none, measured with seed 0).
+LESSON_EFFECTS = ("friction", "supply_pressure_drop", "payload", "flow_saturation")
 HARD_SINE = {"mode": "torque_sine", "frequency_hz": 5.0, "amplitude_nm": 20.0}
 
 
@@ -97,7 +100,7 @@ LESSON = Lesson(
     steps=(
         Step(
             "Open the Diagnose tab and start a mystery plant (or your teacher starts one): the server hides one more "
-            "effect (friction, a valve lag, a supply droop, heat transfer, a flow saturation or a payload) in your plants. The diagnosis compares your runs with the plant you already know, the bench plant: "
+            "effect (friction, a supply droop, a flow saturation or a payload) in your plants. The diagnosis compares your runs with the plant you already know, the bench plant: "
             "seal friction, the 40 Hz valve lag and the ±10 mA driver; what is left beyond it is the hidden effect.",
             {"mode": "trajectory"},
         ),

@@ -525,7 +525,7 @@ LESSONS = {les.number: les for les in discover_lessons()}
 STUDENT = {(6, 0): {K_LABEL: 120.0}, (6, 1): {"Slotine-Li Λ [1/s]": 16.0}}
 #: what the check says when the student's tuning after a step meets a part of the objective, not all of it
 PART_MET = {(6, 0): "Not yet. Part 1 of 2 met"}
-MYSTERY_SEEDS = (2, 3, 5)  #: lesson 5: friction on J1, a supply droop, heat transfer on J3 (lab.sim.mystery)
+MYSTERY_SEEDS = (2, 3, 9)  #: lesson 5: friction on J1, a supply droop, a payload (lab.sim.mystery)
 _class: dict = {}
 
 
