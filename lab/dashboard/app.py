@@ -41,10 +41,11 @@ from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
 from lab.sim.mystery import seed_among
 
-#: A pass steps every session by the wall time since the last (10 ticks at 500 Hz): each step costs
-#: Python around its compiled ticks and GIL hand-overs between the threads, paid 50 times a second
-#: (not 200), and the pages, drawn at 24 Hz at most, still see a new state every frame.
-STEP_PERIOD_S = 0.02
+#: A pass steps every session by the wall time since the last (20 ticks at 500 Hz): a session's step
+#: costs Python around its compiled ticks and GIL hand-overs between the threads, paid 25 times a
+#: second; with 30 sessions 5 ms passes left the display at its 2 Hz floor, 40 ms passes let it
+#: run at about 10 Hz (benchmarks/bench_dashboard.py).
+STEP_PERIOD_S = 0.04
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
 STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
 GIL_SWITCH_S = 0.0005  #: Python's GIL switch interval while the lab runs [s] (sys.setswitchinterval)
