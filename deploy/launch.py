@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--host", default="127.0.0.1", help="address the processes bind (0.0.0.0 when another machine's nginx uses them)"
     )
-    ap.add_argument("--max-sessions", type=int, default=12, help="seats per process (default 12)")
+    ap.add_argument("--max-sessions", type=int, default=30, help="seats per process (default 30, as server.py)")
     ap.add_argument("--port", default="8080", help="nginx's listen address: PORT or ADDRESS:PORT (default 8080)")
     ap.add_argument("--remote", action="append", default=[], metavar="HOST:PORT[-LAST]", help="processes on other machines")
     ap.add_argument("--no-nginx", action="store_true", help="only the processes (for a machine behind another's nginx)")

@@ -31,15 +31,28 @@ PARTS = {"torque": "part 1, the 5 Hz torque sine", "trajectory": "part 2, the fi
 
 
 def _part(engine, part: str, ok: bool, said: str):
-    """One part's check: met parts are kept (engine.lesson_state) and the objective is met once both are."""
+    """One part's check: met parts are kept (engine.lesson_state, with the settings changed when each
+    was met: the score counts every one of them) and the objective is met once both are."""
     if not ok:
         return False, said + "."
     met = engine.lesson_state.setdefault("lesson6_met", {})
-    met[part] = said
+    met[part] = (said, changes(engine))
     other = next(p for p in PARTS if p != part)
     if other in met:
-        return True, f"both parts: {met['torque']}; {met['trajectory']}."
+        every = _changed_for_both(engine)
+        return (
+            True,
+            f"both parts with {len(every)} change(s) in all ({', '.join(every)}): {met['torque'][0]}; {met['trajectory'][0]}.",
+        )
     return False, f"Part {list(PARTS).index(part) + 1} of 2 met: {said}. Now {PARTS[other]}."
+
+
+def _changed_for_both(engine) -> list[str]:
+    """Every setting changed from the defaults when either part was met, or now (a gain put back
+    after its part was met still counts)."""
+    met = engine.lesson_state.get("lesson6_met", {})
+    every = [c for _, ch in met.values() for c in ch] + changes(engine)
+    return list(dict.fromkeys(every))
 
 
 def objective(engine):
@@ -126,7 +139,7 @@ LESSON = Lesson(
     objective=Objective(
         f"5 Hz torque error below {TORQUE_TARGET_PCT:g} % and trajectory error below {TRACK_TARGET_DEG:g}° under realistic effects, with the fewest changes.",
         objective,
-        score=lambda engine: float(len(changes(engine))),
+        score=lambda engine: float(len(_changed_for_both(engine))),
     ),
     questions=(
         "What limits K from above on this plant (MODEL.md §7.2)?",

@@ -23,6 +23,7 @@ from lab.dashboard.teacher import Teacher
 from lab.lessons import discover_lessons
 from lab.model.arm import ArmModel
 from lab.params import load_params
+from lab.sim.mystery import draw_mystery, seed_among
 
 
 class _Seat:
@@ -48,7 +49,7 @@ class _Seat:
 @pytest.fixture()
 def teacher():
     seats = [_Seat(), _Seat()]
-    lab = SimpleNamespace(seats=lambda: list(enumerate(seats)), max_sessions=12)
+    lab = SimpleNamespace(seats=lambda: list(enumerate(seats)), max_sessions=12, lessons=discover_lessons())
     t = Teacher(lab, "127.0.0.1", 0)
     yield t, seats
     t.stop()
@@ -99,8 +100,11 @@ def test_notice_and_mystery_reach_every_seat_only_with_the_token(teacher):
     assert [s.notices for s in seats] == [["Five minutes left"]] * 2
     assert _post(t, "mystery", token=t.token, seed="-3") == 400
     assert _post(t, "mystery", token="wrong", seed="7") == 403
-    _post(t, "mystery", token=t.token, seed="7")
-    assert [s.mysteries for s in seats] == [[7]] * 2
+    _post(t, "mystery", token=t.token, seed="9")  # a payload: lesson 5 can show it
+    _post(t, "mystery", token=t.token, seed="7")  # a leak, which it cannot: the next seed that it can
+    lesson5 = next(les for les in discover_lessons() if les.number == 5)
+    assert [s.mysteries for s in seats] == [[9, seed_among(7, lesson5.mystery_effects)]] * 2
+    assert draw_mystery(7).effect == "leakage" and seats[0].mysteries[1] > 7
 
 
 def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():

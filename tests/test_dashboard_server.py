@@ -293,30 +293,23 @@ def test_a_connection_builds_a_running_session(lab):
         assert view.plot_torque.visible and not view.plot_force.visible and not view.plot_track.visible
 
 
-def test_a_teachers_mystery_seed_in_lesson_5_hides_an_effect_the_lesson_can_show(lab):
-    """Seed 0 hides a delay and seed 7 a leak, which lesson 5's recordings cannot show: inside the
-    lesson the seed moves on to the first that hides one of the lesson's effects; outside it stays."""
+def test_a_mystery_running_when_lesson_5_opens_stays_and_other_lessons_take_it_out(lab):
+    """A teacher may start the mystery before the class opens lesson 5: it stays there (moved on to
+    an effect the lesson can show, here from seed 7's leak); lesson 1 needs the plain plant."""
     from lab.sim.mystery import draw_mystery
 
     with session(lab) as (browser, view):
-        for seed in (0, 7):
-            assert draw_mystery(seed).effect in ("delay", "leakage")
-            view.start_mystery(seed)
-            assert view.engine.settings.mystery_seed == seed  # the free lab: the seed as given
+        view.start_mystery(7)
+        assert view.engine.settings.mystery_seed == 7 and draw_mystery(7).effect == "leakage"
         five = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 5)
-        view.lesson.open(five)  # a mystery started before the class opens lesson 5 stays, moved on
-        effects = view.lesson.lesson.mystery_effects
-        kept = view.engine.settings.mystery_seed
-        assert kept > 7 and draw_mystery(kept).effect in effects
-        one = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 1)
-        view.lesson.open(one)  # lesson 1 needs the plain plant
-        assert view.engine.settings.mystery_seed == -1 and "taken out" in view.diagnose.mystery_text.content
         view.lesson.open(five)
-        for seed in (0, 7):
-            view.start_mystery(seed)
-            chosen = view.engine.settings.mystery_seed
-            assert chosen > seed and draw_mystery(chosen).effect in effects, (seed, chosen)
-            assert all(draw_mystery(s).effect not in effects for s in range(seed, chosen))
+        kept = view.engine.settings.mystery_seed
+        effects = view.lesson.lesson.mystery_effects
+        assert kept > 7 and draw_mystery(kept).effect in effects
+        assert all(draw_mystery(s).effect not in effects for s in range(7, kept))
+        one = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 1)
+        view.lesson.open(one)
+        assert view.engine.settings.mystery_seed == -1 and "taken out: lesson 1 starts" in view.diagnose.mystery_text.content
 
 
 def test_setting_a_handle_fires_its_callback(lab):

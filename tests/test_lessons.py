@@ -70,7 +70,9 @@ def test_challenge_counts_changes():
     engine.update(mode="trajectory", lambda_per_s=16.0)
     engine.advance(4500)
     ok, feedback = les.objective.check(engine)
-    assert ok and "both parts" in feedback and "2 change(s): K [1/s], Λ [1/s]" in feedback, feedback
+    assert ok and "both parts with 2 change(s) in all (K [1/s], Λ [1/s])" in feedback, feedback
+    engine.update(k_tau_per_s=40.0)  # K put back after its part was met still counts
+    assert les.objective.score(engine) == 2.0
 
 
 # --- a class goes through the lessons: each from its own baseline, its steps a path to its objective ---

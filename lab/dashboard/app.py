@@ -39,7 +39,6 @@ from lab.diagnosis.model import plant_known
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
-from lab.sim.mystery import seed_among
 
 #: A pass steps every session by the wall time since the last (20 ticks at 500 Hz): a session's step
 #: costs Python around its compiled ticks and GIL hand-overs between the threads, paid 25 times a
@@ -395,7 +394,9 @@ class SessionView:
         self.pause.label = "Resume" if self.paused else "Pause"
 
     def reset(self) -> None:
-        """Back to the lesson's starting settings (the lab's defaults outside a lesson), run restarted."""
+        """Back to the lesson's starting settings (the lab's defaults outside a lesson), run restarted;
+        what the lesson's objective kept (lesson 6's met parts) goes too."""
+        self.engine.lesson_state.clear()
         self.restart(self.lesson.baseline())
 
     def check_objective(self) -> tuple[bool, str]:
@@ -415,10 +416,8 @@ class SessionView:
         return report_html(settings, runs, self.lessons_available, self.lesson.results, diagnosis, figures)
 
     def start_mystery(self, seed: int) -> None:
-        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one);
-        in a lesson that hides only some effects (lesson 5), the first seed from ``seed`` on that hides one."""
-        les = self.lesson.lesson
-        self._changed(mystery_seed=seed_among(seed, les.mystery_effects) if les and les.mystery_effects else seed)
+        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one)."""
+        self._changed(mystery_seed=seed)
         self.diagnose.mystery_text.content = "*The teacher started a mystery plant: record, diagnose, then reveal.*"
 
     def known_effects(self) -> list[str]:

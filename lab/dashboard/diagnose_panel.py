@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lab.dashboard.intake import MAX_UPLOAD_BYTES, guard_uploads
-from lab.errors import LabError
+from lab.errors import LabError, LogFormatError
 from lab.sim.mystery import draw_mystery, mystery_effects, seed_among
 
 MAX_RUNS = 12  #: runs (CSV files) a session holds at once
@@ -30,8 +30,9 @@ MAX_SESSION_BYTES = 100_000_000  #: bytes on disk per session (12 runs of 40 s a
 MAX_ZIP_ENTRIES = 2 * MAX_RUNS  #: entries of one zip, counted from its end record before anything is read
 MAX_ZIP_BYTES = MAX_SESSION_BYTES  #: bytes one zip may unpack to, counted as it is read
 FOLDER_PREFIX = f"lab-diagnose-{os.getpid()}-"  #: this server's session folders in the temp directory
-#: Diagnoses that run at once, server-wide: one takes a core and up to ~0.8 GB for a few to tens of
-#: seconds, so a class pressing Diagnose together queues (the simulations keep the other core)
+#: Diagnoses that run at once in this server process (behind deploy/'s nginx, each process has its
+#: own): one takes a core and up to ~0.8 GB for a few to tens of seconds, so a class pressing
+#: Diagnose together queues (the simulations keep the other core)
 DIAGNOSES_AT_ONCE = max(1, (os.cpu_count() or 2) - 1)
 _SLOTS = threading.BoundedSemaphore(DIAGNOSES_AT_ONCE)
 _QUEUE_LOCK = threading.Lock()
@@ -152,12 +153,13 @@ class DiagnosePanel:
     def _refuse(self, why: str) -> None:
         self.view.client.add_notification("File refused", why, color="red", auto_close_seconds=8.0)
 
-    def _not_diagnosed(self, why: str) -> None:
-        """A diagnosis that refused the runs: why, in the panel and notified, naming the files as the
-        student named them (not the server's folder)."""
-        why = why.replace(f"{self.runs_dir}{os.sep}", "")
+    def _not_diagnosed(self, why: str, a_file: bool) -> None:
+        """A diagnosis that stopped: why, in the panel and notified, naming files as the student
+        named them (not by the server's folder); ``a_file``: one of the runs was refused."""
+        why = why.replace(f"{self.runs_dir}{os.sep}", "").replace(f"{self.folder}{os.sep}", "").rstrip(".")
+        advice = " Clear the runs and add them again without that file." if a_file else ""
         self.progress.content = ""
-        self.result.content = f"**Not diagnosed:** {html.escape(why)}. Clear the runs and add them again without that file."
+        self.result.content = f"**Not diagnosed:** {html.escape(why)}.{advice}"
         self.view.client.add_notification("Not diagnosed", why, color="red", auto_close_seconds=8.0)
 
     def add_file(self, name: str, content: bytes) -> None:
@@ -294,15 +296,16 @@ class DiagnosePanel:
         self.progress.content = f"*{msg}*"
 
     def _wait_for_a_slot(self) -> None:
-        """Take one of the server's DIAGNOSES_AT_ONCE slots, saying meanwhile how many wait; a
-        session closed while it waits leaves the queue (_Cancelled)."""
+        """Take one of this process's DIAGNOSES_AT_ONCE slots, saying meanwhile how many sessions wait
+        (this one included; a free slot goes to whichever asks first); a session closed while it
+        waits leaves the queue (_Cancelled)."""
         global _queued
         with _QUEUE_LOCK:
             _queued += 1
         try:
             while not _SLOTS.acquire(timeout=0.5):
                 self._say(
-                    f"waiting: other sessions' diagnoses run first ({_queued} waiting, "
+                    f"waiting for a free slot: other sessions' diagnoses are running ({_queued} waiting, "
                     f"{DIAGNOSES_AT_ONCE} at a time on this server)"
                 )
         finally:
@@ -325,9 +328,9 @@ class DiagnosePanel:
         except _Cancelled:
             pass
         except (LabError, ValueError) as e:
-            self._not_diagnosed(str(e).splitlines()[0])
+            self._not_diagnosed(str(e).splitlines()[0], a_file=isinstance(e, LogFormatError))
         except Exception as e:  # the server carries on whatever a diagnosis does
-            self._not_diagnosed(f"the diagnosis failed: {e}")
+            self._not_diagnosed(f"the diagnosis failed: {e}", a_file=False)
         else:
             self.progress.content = "*done*"
             self.view.engine.last_diagnosis = result  # what a lesson's objective reads

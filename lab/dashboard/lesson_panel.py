@@ -101,7 +101,8 @@ class LessonPanel:
         keep = seed >= 0 and les is not None and bool(les.mystery_effects)
         self.view.restart(self.baseline(), mystery_seed=seed_among(seed, les.mystery_effects) if keep else -1)
         if seed >= 0 and not keep:
-            self.view.diagnose.mystery_text.content = "*The mystery plant was taken out: this lesson needs the plain plant.*"
+            where = f"lesson {les.number} starts" if les else "the free lab starts"
+            self.view.diagnose.mystery_text.content = f"*The mystery plant was taken out: {where} from the plain plant.*"
         self._show()
         if self.lesson:
             self.feedback.content = f"*Lesson {self.lesson.number} started from its own settings.*"

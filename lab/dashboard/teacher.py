@@ -20,6 +20,8 @@ from dataclasses import asdict
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from urllib.parse import parse_qs, urlsplit
 
+from lab.sim.mystery import seed_among
+
 SAMPLE_S = 2.0  #: how often each seat's simulated time is sampled for its sim/real ratio
 MAX_NOTICE_CHARS = 500
 
@@ -100,7 +102,10 @@ class Teacher:
         return len(views)
 
     def start_mystery(self, seed: int) -> int:
-        """The same hidden effect (drawn from ``seed``) in every seat's plants; returns the seats."""
+        """The same hidden effect in every seat's plants; returns the seats. It is the first seed from
+        ``seed`` on that hides an effect lesson 5 can show (:func:`seed_among`): 0 would hide a delay."""
+        effects = next((les.mystery_effects for les in self.lab.lessons if les.mystery_effects), ())
+        seed = seed_among(seed, effects) if effects else seed
         views = [view for _, view in self.lab.seats()]
         for view in views:
             view.start_mystery(seed)
