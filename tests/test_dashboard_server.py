@@ -85,7 +85,7 @@ def test_a_refused_update_changes_nothing():
         e.update(k_tau_per_s=100.0, frequency_hz=99.0)
     assert e.settings == Settings()
     assert [ch.sim for ch in e.channels] == sims
-    assert e.channels[0].controller.k_tau_per_s == (40.0,) * 3
+    assert e.channels[0].controller.gains.k_tau_per_s == (40.0,) * 3
 
 
 def test_live_gains_apply_without_rebuilding():
@@ -96,8 +96,8 @@ def test_live_gains_apply_without_rebuilding():
     e.update(k_tau_per_s=120.0, kp_ma_per_nm=2.5, frequency_hz=3.0, amplitude_nm=20.0, speed=0.5, force_n=80.0)
     assert [ch.sim for ch in e.channels] == sims and e.t == t
     nonlinear, proportional = (ch.controller for ch in e.channels)
-    assert nonlinear.k_tau_per_s == (120.0,) * 3
-    assert proportional.kp_ma_per_nm == (2.5,) * 3
+    assert nonlinear.gains.k_tau_per_s == (120.0,) * 3
+    assert proportional.gains.kp_ma_per_nm == (2.5,) * 3
     e.advance(50)
     assert e.t == pytest.approx(t + 50 / e.rate_hz)
     # the reference follows the new amplitude and frequency at once
@@ -110,13 +110,13 @@ def test_live_gains_apply_without_rebuilding():
     sim = e.channels[0].sim
     e.update(omega_rad_s=25.0, lambda_per_s=3.0)
     assert e.channels[0].sim is sim
-    assert list(e.channels[0].outer.omega) == [25.0] * 3
+    assert list(e.channels[0].outer.gains.omega_rad_s) == [25.0] * 3
     e.update(outer="slotine_li")  # the outer law is a plant rebuild
     assert e.channels[0].sim is not sim
-    assert list(e.channels[0].outer.lam) == [3.0] * 3
+    assert list(e.channels[0].outer.gains.lambda_per_s) == [3.0] * 3
     sim = e.channels[0].sim
     e.update(lambda_per_s=12.0)
-    assert e.channels[0].sim is sim and list(e.channels[0].outer.lam) == [12.0] * 3
+    assert e.channels[0].sim is sim and list(e.channels[0].outer.gains.lambda_per_s) == [12.0] * 3
 
 
 @pytest.mark.parametrize(
@@ -317,7 +317,7 @@ def test_setting_a_handle_fires_its_callback(lab):
         sims = [ch.sim for ch in view.engine.channels]
         view.controls["k_tau_per_s"][0].value = 100.0
         assert view.engine.settings.k_tau_per_s == 100.0
-        assert view.engine.channels[0].controller.k_tau_per_s == (100.0,) * 3
+        assert view.engine.channels[0].controller.gains.k_tau_per_s == (100.0,) * 3
         assert [ch.sim for ch in view.engine.channels] == sims  # live: no rebuild
         view.controls["frequency_hz"][0].value = 5.0
         assert view.engine.settings.frequency_hz == 5.0

@@ -82,7 +82,7 @@ def torque_all(ps: ex.PlantSettings, effects: tuple, seed: int, duration_s: floa
         "torque_sine",
         ps,
         plant,
-        {"name": ctrl.name, "gains": ctrl.gains()},
+        {"name": ctrl.name, "gains": ctrl.gain_dict()},
         "two-tone torque references on every joint, arm held",
     )
     return res, meta

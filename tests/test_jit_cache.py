@@ -18,7 +18,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-MODULE = '''
+MODULE = """
 from lab.jit import kernel
 
 @kernel
@@ -27,11 +27,11 @@ def weighted(a):
     for i in range(a.shape[0]):
         s += a[i] * (i + 1)
     return s
-'''
+"""
 
 #: one process: wait for the common start, then compile (or load) one overload and print its value;
 #: numba's index write is slowed so that the three saves overlap as they did in CI
-RUN = '''
+RUN = """
 import sys, time
 sys.path.insert(0, sys.argv[1])
 from numba.core import caching
@@ -53,7 +53,7 @@ while time.time() < start:
 for kind in sys.argv[3:]:
     print(kind, toy_kernel.weighted(kinds[kind]()), flush=True)
 print("hits", sum(toy_kernel.weighted.stats.cache_hits.values()))
-'''
+"""
 
 
 def _run(folder: Path, start: float, *kinds: str) -> subprocess.Popen:

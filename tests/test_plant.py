@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lab.control.torque import NonlinearTorque
+from lab.control.torque import NonlinearGains, NonlinearTorque
 from lab.errors import SimulationDiverged
 from lab.model.actuator import torque_nm
 from lab.model.arm import ArmModel
@@ -278,7 +278,7 @@ def test_valve_fill_experiment_rise_time():
 def _torque_step(rate_hz, step):
     plant = make_plant(PlantSettings(rate_hz=rate_hz, sensor_noise=False), (1, 2, 3))
     x0 = plant.initial_state(mid_stroke_q(PARAMS), [0.55 * PS0] * 3, [0.55 * PS0] * 3)
-    ctrl = NonlinearTorque(PARAMS, 40.0)
+    ctrl = NonlinearTorque(PARAMS, NonlinearGains(40.0))
     sim = Simulator(plant, Sensors(PARAMS.sensors, noise=False), rate_hz)
     res = sim.run(x0, 0.1, lambda m: (ctrl.current_ma(m, step, ZERO), []))
     t = res.columns["t"]

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.control.gains import ArmLaw, non_negative
 from lab.control.torque import encoder_velocity
 from lab.jit import kernel
 from lab.model.arm import ArmModel
@@ -41,23 +42,19 @@ class HybridGains:
     kp_per_s2: float = 900.0
     kv_per_s: float = 60.0
 
+    def __post_init__(self) -> None:
+        non_negative(self, "kp_per_s2")
+        non_negative(self, "kv_per_s")
 
-class HybridForce:
+
+class HybridForce(ArmLaw):
     """tau_d = M J^-1 (a - J' qd) + C qd + G + J^T f, Eq. (36), with a and f of (37).
 
     x and y track the reference by the PD of (37); z gets no acceleration and the force
     f = (0, 0, -F_n) is exerted on the table open-loop.
     """
 
-    name = "hybrid_force"
-
-    def __init__(self, arm: ArmModel, gains: HybridGains = HybridGains()) -> None:
-        if not (gains.kp_per_s2 >= 0 and gains.kv_per_s >= 0):
-            raise ValueError(f"hybrid gains must be >= 0, got {gains}")
-        self.arm, self.gains = arm, gains
-
-    def gain_dict(self) -> dict:
-        return {"kp_per_s2": self.gains.kp_per_s2, "kv_per_s": self.gains.kv_per_s}
+    Gains, name = HybridGains, "hybrid_force"
 
     def pack(self) -> np.ndarray:
         """K_p, K_v of (37) for the compiled core."""

@@ -5,7 +5,8 @@ an integer table ``K`` (kinds and offsets) and a float array ``G`` (their number
 state array ``C`` (the encoder velocity and the hierarchy's last tau_d). :func:`law_currents`
 runs one tick of it on measured signals; the simulation's compiled tick calls it, and
 :meth:`ControlLaw.policy` calls the same function from Python. Gains change live by
-:meth:`ControlLaw.update` (same kinds: ``G`` is rewritten in place).
+:meth:`ControlLaw.update` with controllers made by their ``with_gains`` (same kinds: ``G`` is
+rewritten in place, the state kept).
 
 Logged references: torque sine tau_d (3); trajectory and hold q_d (3) and the clipped tau_d (3);
 hybrid force x_d (3), -F_n (the force on the table along z) and tau_d (3); open loop nothing.
@@ -194,7 +195,6 @@ class ControlLaw:
     def describe(self) -> dict:
         """The sidecar's controller entry: name and gains."""
         loop = self.torque_loop
-        gains = dict(loop.gains())
         if self.outer is None:
-            return {"name": loop.name, "gains": gains}
-        return {"name": f"{self.outer.name}+{loop.name}", "gains": {**self.outer.gain_dict(), **gains}}
+            return {"name": loop.name, "gains": loop.gain_dict()}
+        return {"name": f"{self.outer.name}+{loop.name}", "gains": {**self.outer.gain_dict(), **loop.gain_dict()}}

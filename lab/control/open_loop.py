@@ -18,7 +18,7 @@ class ConstantCurrent:
 
     name = "constant_current"
 
-    def gains(self) -> dict:
+    def gain_dict(self) -> dict:
         return {"current_ma": self.current_ma}
 
     def currents_ma(self) -> list[float]:

@@ -6,10 +6,12 @@ controller tick; the velocity in f comes from differencing the encoder angles.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import astuple, dataclass
+from typing import ClassVar
 
 import numpy as np
 
+from lab.control.gains import Controller, per_joint
 from lab.control.measurement import Measurement
 from lab.jit import kernel
 from lab.model.actuator import C_VALVE, JOINT, actuator_coefficients, torque_nm
@@ -19,10 +21,6 @@ from lab.params import N_JOINTS, RobotParams
 
 #: Torque-loop kinds of the compiled core.
 NONLINEAR, PROPORTIONAL = 1, 2
-
-
-def _three(v: float | tuple[float, ...]) -> tuple[float, ...]:
-    return (float(v),) * N_JOINTS if isinstance(v, (int, float)) else tuple(float(x) for x in v)
 
 
 #: Layout of an encoder-velocity state: seen (0/1), t of the last tick [s], the last angles (3).
@@ -74,29 +72,53 @@ def measured_torque_nm(params: RobotParams, m: Measurement) -> list[float]:
     return [torque_nm(params.cylinders[j], m.pa[j], m.pb[j]) for j in range(N_JOINTS)]
 
 
-@dataclass
-class ProportionalTorque:
-    """i = K_P (tau_d - tau), MODEL.md §5.1; no flow inversion."""
+@dataclass(frozen=True)
+class ProportionalGains:
+    """K_P of i = K_P (tau_d - tau) per joint [mA/(N m)]."""
 
-    params: RobotParams
     kp_ma_per_nm: float | tuple[float, ...] = 1.0
 
-    name = "proportional_torque"
+    def __post_init__(self) -> None:
+        per_joint(self, "kp_ma_per_nm")
+
+
+@dataclass(frozen=True)
+class NonlinearGains:
+    """K of law (17) per joint [1/s]: the torque error decays as exp(-K t), Eq. (19)."""
+
+    k_tau_per_s: float | tuple[float, ...] = 40.0
 
     def __post_init__(self) -> None:
-        self.kp_ma_per_nm = _three(self.kp_ma_per_nm)
-        self.act, self.air = actuator_coefficients(self.params), air_constants(self.params)
+        per_joint(self, "k_tau_per_s")
 
-    def gains(self) -> dict:
-        return {"kp_ma_per_nm": list(self.kp_ma_per_nm)}
 
-    kind = PROPORTIONAL
+class TorqueLoop(Controller):
+    """A joint-torque loop on ``model`` (the RobotParams): its actuator coefficients and air
+    constants for the compiled core, and ``current_ma`` for a tick from Python."""
+
+    kind: ClassVar[int]
+
+    def __init__(self, model: RobotParams, gains=None) -> None:
+        super().__init__(model, gains)
+        self.params = model
+        self.act, self.air = actuator_coefficients(model), air_constants(model)
+        self.velocity = EncoderVelocity()
 
     def pack(self) -> np.ndarray:
-        return np.asarray(self.kp_ma_per_nm, dtype=float)
+        """The per-joint gain (3) for the compiled core."""
+        return np.asarray(astuple(self.gains), dtype=float).ravel()
 
     def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
-        return torque_loop_ma(self, m, tau_ref_nm, dtau_ref_nm_s, [0.0] * N_JOINTS)
+        """Currents [mA]; ``qd`` [rad/s] is the caller's velocity estimate, else the encoder difference."""
+        if qd is None:
+            qd = self.velocity.update(m.t, m.q)
+        return torque_loop_ma(self, m, tau_ref_nm, dtau_ref_nm_s, qd)
+
+
+class ProportionalTorque(TorqueLoop):
+    """i = K_P (tau_d - tau), MODEL.md §5.1; no flow inversion."""
+
+    Gains, name, kind = ProportionalGains, "proportional_torque", PROPORTIONAL
 
 
 @kernel
@@ -120,36 +142,17 @@ def nonlinear_currents(act, k, p_atm, k_tau, q, qd, pa, pb, ps, tau_ref, dtau_re
         out[j] = back_solve(act[b + C_VALVE : b + JOINT], g_d, (k - 1.0) * ra, va, vb, pa[j], pb[j], ps, p_atm, 1.0)
 
 
-@dataclass
-class NonlinearTorque:
+class NonlinearTorque(TorqueLoop):
     """The paper's law (17): g_d = dtau_d/dt - f - K (tau - tau_d), then i from §4.4.
 
     With an exact model the torque error obeys de/dt + K e = 0, Eqs. (18)-(19).
     """
 
-    params: RobotParams
-    k_tau_per_s: float | tuple[float, ...] = 40.0
-    velocity: EncoderVelocity = field(default_factory=EncoderVelocity)
+    Gains, name, kind = NonlinearGains, "nonlinear_torque", NONLINEAR
 
-    name = "nonlinear_torque"
 
-    def __post_init__(self) -> None:
-        self.k_tau_per_s = _three(self.k_tau_per_s)
-        self.act, self.air = actuator_coefficients(self.params), air_constants(self.params)
-
-    kind = NONLINEAR
-
-    def pack(self) -> np.ndarray:
-        return np.asarray(self.k_tau_per_s, dtype=float)
-
-    def gains(self) -> dict:
-        return {"k_tau_per_s": list(self.k_tau_per_s)}
-
-    def current_ma(self, m: Measurement, tau_ref_nm: list[float], dtau_ref_nm_s: list[float], qd=None) -> list[float]:
-        """Currents [mA]; ``qd`` [rad/s] is the caller's velocity estimate, else the encoder difference."""
-        if qd is None:
-            qd = self.velocity.update(m.t, m.q)
-        return torque_loop_ma(self, m, tau_ref_nm, dtau_ref_nm_s, qd)
+#: the torque loops by the name a settings object gives them
+TORQUE_LOOPS = {"nonlinear": NonlinearTorque, "proportional": ProportionalTorque}
 
 
 #: Layout of the constants a torque loop needs besides its gains: k, P_atm of the valves,

@@ -7,16 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lab.control.gains import ArmLaw, per_joint
 from lab.jit import kernel
 from lab.model.arm import ArmModel
 from lab.model.rigid_body import bodies, coriolis_of_bodies, dynamics_terms, mass_of_bodies, matvec, pose_array, rnea
-
-
-def _three(v) -> np.ndarray:
-    a = np.broadcast_to(np.asarray(v, dtype=float), (3,)).copy()
-    if not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f"gains must be finite and >= 0, got {v!r}")
-    return a
 
 
 @kernel
@@ -55,23 +49,23 @@ def _vec(v) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ComputedTorqueGains:
-    """K_p = omega^2, K_v = 2 omega per joint (critically damped error dynamics (29))."""
+    """K_p = omega^2, K_v = 2 omega per joint (critically damped error dynamics (29)) [rad/s]."""
 
     omega_rad_s: float | tuple[float, float, float] = (10.0, 10.0, 15.0)
 
+    def __post_init__(self) -> None:
+        per_joint(self, "omega_rad_s")
 
-class ComputedTorque:
+
+class ComputedTorque(ArmLaw):
     """tau_d = M(q)(qdd_d - K_v e' - K_p e) + C(q, qd) qd + G(q), e = q - q_d, Eq. (28)."""
 
-    name = "computed_torque"
+    Gains, name = ComputedTorqueGains, "computed_torque"
 
-    def __init__(self, arm: ArmModel, gains: ComputedTorqueGains = ComputedTorqueGains()) -> None:
-        self.arm, self.gains = arm, gains
-        self.omega = _three(gains.omega_rad_s)
-        self.kp, self.kv = self.omega**2, 2.0 * self.omega
-
-    def gain_dict(self) -> dict:
-        return {"omega_rad_s": self.omega.tolist()}
+    def __init__(self, arm: ArmModel, gains: ComputedTorqueGains | None = None) -> None:
+        super().__init__(arm, gains)
+        omega = np.asarray(self.gains.omega_rad_s)
+        self.kp, self.kv = omega**2, 2.0 * omega
 
     def pack(self) -> np.ndarray:
         """K_p (3), K_v (3) for the compiled core."""
@@ -83,33 +77,34 @@ class ComputedTorque:
         return out
 
 
+#: MODEL.md §5.5's K_D of Slotine-Li [N m s/rad]
+SLOTINE_LI_KD_NM_S = (8.0, 15.0, 4.0)
+
+
 @dataclass(frozen=True)
 class SlotineLiGains:
-    """Lambda [1/s] and K_D [N m s/rad] of (33); defaults MODEL.md §5.5's."""
+    """Lambda [1/s] and K_D [N m s/rad] of (33) per joint; defaults MODEL.md §5.5's."""
 
     lambda_per_s: float | tuple[float, float, float] = 8.0
-    kd_nm_s: float | tuple[float, float, float] = (8.0, 15.0, 4.0)
+    kd_nm_s: float | tuple[float, float, float] = SLOTINE_LI_KD_NM_S
+
+    def __post_init__(self) -> None:
+        per_joint(self, "lambda_per_s")
+        per_joint(self, "kd_nm_s")
 
 
-class SlotineLi:
+class SlotineLi(ArmLaw):
     """tau_d = M qdd_r + C qd_r + G - K_D s, qd_r = qd_d - Lambda q~, s = q~' + Lambda q~ (33)."""
 
-    name = "slotine_li"
-
-    def __init__(self, arm: ArmModel, gains: SlotineLiGains = SlotineLiGains()) -> None:
-        self.arm, self.gains = arm, gains
-        self.lam, self.kd = _three(gains.lambda_per_s), _three(gains.kd_nm_s)
-
-    def gain_dict(self) -> dict:
-        return {"lambda_per_s": self.lam.tolist(), "kd_nm_s": self.kd.tolist()}
+    Gains, name = SlotineLiGains, "slotine_li"
 
     def pack(self) -> np.ndarray:
         """Lambda (3), K_D (3) for the compiled core."""
-        return np.concatenate([self.lam, self.kd])
+        return np.array(self.gains.lambda_per_s + self.gains.kd_nm_s)
 
     def torque_ref(self, q, qd, q_d, qd_d, qdd_d) -> np.ndarray:
-        out = np.zeros(3)
-        slotine_li(self.arm.coefficients, _vec(q), _vec(qd), _vec(q_d), _vec(qd_d), _vec(qdd_d), self.lam, self.kd, out)
+        out, g = np.zeros(3), self.pack()
+        slotine_li(self.arm.coefficients, _vec(q), _vec(qd), _vec(q_d), _vec(qd_d), _vec(qdd_d), g[:3], g[3:], out)
         return out
 
 

@@ -202,17 +202,7 @@ class Engine:
     def apply_gains(self) -> None:
         """The live settings (gains, the sine, the force) into the running laws, their state kept."""
         for ch in self.channels:
-            law = self._setup_law(ch)
-            ch.setup.law.update(reference=law.reference, outer=law.outer, torque_loop=law.torque_loop)
-
-    def _setup_law(self, ch: Channel):
-        es = self.experiment_settings(ch.name)
-        params, arm = ch.setup.plant.params, ch.setup.plant.nominal_arm
-        if isinstance(es, ex.TorqueSineSettings):
-            return ex.torque_sine_law(es, params)
-        if isinstance(es, mx.HybridSettings):
-            return mx.hybrid_law(es, params, arm)
-        return mx.trajectory_law(es, params, arm)
+            ex.retune(ch.setup.law, self.experiment_settings(ch.name))
 
     # --- running ----------------------------------------------------------------------------
 

@@ -325,7 +325,7 @@ def report_html(result: dict, details: dict) -> str:
     where = result["where"]
     gap = result["gap"]
     cands = "".join(
-        f"<tr><td title=\"{e(_description(c['effect']))}\">{e(c['effect'])}</td><td>{e(str(c['joints']))}</td>"
+        f'<tr><td title="{e(_description(c["effect"]))}">{e(c["effect"])}</td><td>{e(str(c["joints"]))}</td>'
         f"<td>{_fmt(c['params'])}</td>"
         f"<td>{_fmt(c['gap_before'])}</td><td>{_fmt(c['gap_after'])}</td><td>{_fmt(c['shrink'])}</td>"
         f"<td>{'yes' if c['significant'] else 'no'}</td><td>{_fmt(c['z'])}</td></tr>"

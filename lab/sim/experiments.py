@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from lab.control.law import ControlLaw
 from lab.control.open_loop import ConstantCurrent
 from lab.control.references import TorqueSine
-from lab.control.torque import NonlinearTorque, ProportionalTorque
+from lab.control.torque import TORQUE_LOOPS, NonlinearTorque, ProportionalTorque
 from lab.logs import FORMAT
 from lab.model.arm import ArmModel
 from lab.params import N_JOINTS, RobotParams, load_params
@@ -36,7 +36,7 @@ def _finite_positive(field: str, value: float) -> None:
     _require(math.isfinite(value) and value > 0, field, value, "must be a finite positive number")
 
 
-TORQUE_CONTROLLERS = ("nonlinear", "proportional")
+TORQUE_CONTROLLERS = tuple(TORQUE_LOOPS)
 
 
 def check_torque_loop(s) -> None:
@@ -47,11 +47,25 @@ def check_torque_loop(s) -> None:
         _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
 
 
+def torque_loop_gains(s) -> dict:
+    """The gains of the torque loop a settings object names (fields of its ``Gains``)."""
+    return {"k_tau_per_s": s.k_tau_per_s} if s.controller == "nonlinear" else {"kp_ma_per_nm": s.kp_ma_per_nm}
+
+
 def make_torque_loop(params: RobotParams, s) -> NonlinearTorque | ProportionalTorque:
     """The torque loop a settings object names: the law (17) with K, or i = K_P (tau_d - tau)."""
-    if s.controller == "nonlinear":
-        return NonlinearTorque(params, s.k_tau_per_s)
-    return ProportionalTorque(params, s.kp_ma_per_nm)
+    loop = TORQUE_LOOPS[s.controller]
+    return loop(params, loop.Gains(**torque_loop_gains(s)))
+
+
+def retune(law: ControlLaw, s) -> None:
+    """The live settings ``s`` (of the experiment ``law`` was made for) into the running law, its
+    state kept: each controller by ``with_gains`` (:mod:`lab.control.gains`), the reference
+    made again from ``s`` (a sine's amplitude, a force). The dashboard's sliders land here."""
+    parts = {"reference": s.reference(), "torque_loop": law.torque_loop.with_gains(**torque_loop_gains(s))}
+    if law.outer is not None:
+        parts["outer"] = law.outer.with_gains(**s.outer_gains())
+    law.update(**parts)
 
 
 @dataclass(frozen=True)
@@ -135,6 +149,9 @@ class TorqueSineSettings:
         _require(0.0 <= self.stroke_fraction <= 1.0, "stroke_fraction", self.stroke_fraction, "must be in 0..1")
         _require(0.2 <= self.p_mean_fraction <= 0.95, "p_mean_fraction", self.p_mean_fraction, "must be in 0.2..0.95")
         _finite_positive("duration_s", self.duration_s)
+
+    def reference(self) -> TorqueSine:
+        return TorqueSine(self.joint, self.amplitude_nm, self.frequency_hz, self.offset_nm)
 
 
 #: The two plants of the paper's story: the controller's own model, and the bench the paper
@@ -272,7 +289,7 @@ def run_valve_test(
 
 def torque_sine_law(s: TorqueSineSettings, params: RobotParams) -> ControlLaw:
     """E2's law: the torque loop of ``s`` following its sine."""
-    return ControlLaw(make_torque_loop(params, s), TorqueSine(s.joint, s.amplitude_nm, s.frequency_hz, s.offset_nm))
+    return ControlLaw(make_torque_loop(params, s), s.reference())
 
 
 def torque_sine_setup(s: TorqueSineSettings, ps: PlantSettings, params: RobotParams | None = None, arm=None) -> Setup:

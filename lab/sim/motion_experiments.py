@@ -9,7 +9,8 @@ from dataclasses import dataclass
 from lab.control.hybrid import HybridForce, HybridGains
 from lab.control.law import ControlLaw
 from lab.control.references import FivePoseTrajectory, TableCircle
-from lab.control.tracking import ComputedTorque, ComputedTorqueGains, SlotineLi, SlotineLiGains
+from lab.control.tracking import OUTER_LOOPS as TRACKING_LAWS
+from lab.control.tracking import SLOTINE_LI_KD_NM_S
 from lab.model.arm import ArmModel
 from lab.params import RobotParams
 from lab.sim.experiments import (
@@ -25,7 +26,7 @@ from lab.sim.experiments import (
 from lab.sim.plant import TableContact
 from lab.sim.simulator import SimResult
 
-OUTER_LOOPS = ("computed_torque", "slotine_li")
+OUTER_LOOPS = tuple(TRACKING_LAWS)
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,15 @@ class TrajectorySettings:
             v = getattr(self, name)
             _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
         _finite_positive("duration_s", self.duration_s)
+
+    def reference(self) -> FivePoseTrajectory:
+        return FivePoseTrajectory(repeat=self.repeat, hold=self.hold)
+
+    def outer_gains(self) -> dict:
+        """The gains of the outer law ``outer`` names (fields of its ``Gains``)."""
+        if self.outer == "computed_torque":
+            return {"omega_rad_s": self.omega_rad_s}
+        return {"lambda_per_s": self.lambda_per_s, "kd_nm_s": tuple(self.kd_scale * k for k in SLOTINE_LI_KD_NM_S)}
 
 
 @dataclass(frozen=True)
@@ -79,6 +89,13 @@ class HybridSettings:
             _require(math.isfinite(v) and v >= 0, name, v, "must be a finite number >= 0")
         _finite_positive("duration_s", self.duration_s)
 
+    def reference(self) -> TableCircle:
+        return TableCircle(force_n=self.force_n, laps=self.laps)
+
+    def outer_gains(self) -> dict:
+        """The gains of (37) (fields of HybridGains)."""
+        return {"kp_per_s2": self.kp_per_s2, "kv_per_s": self.kv_per_s}
+
 
 def e4_table(circle: TableCircle, max_force_n: float, friction_coeff: float = 0.1, slip_m_s: float = 5e-3) -> TableContact:
     """E4's table under ``circle``: Teflon on the table; the step is chosen for ``max_force_n`` [N]."""
@@ -90,17 +107,13 @@ def e4_table(circle: TableCircle, max_force_n: float, friction_coeff: float = 0.
 
 def trajectory_law(s: TrajectorySettings, params: RobotParams, arm: ArmModel) -> ControlLaw:
     """E3's law on the arm the controllers know: the tour, the outer law of ``s``, its torque loop."""
-    if s.outer == "computed_torque":
-        outer = ComputedTorque(arm, ComputedTorqueGains(s.omega_rad_s))
-    else:
-        outer = SlotineLi(arm, SlotineLiGains(s.lambda_per_s, tuple(s.kd_scale * k for k in (8.0, 15.0, 4.0))))
-    return ControlLaw(make_torque_loop(params, s), FivePoseTrajectory(repeat=s.repeat, hold=s.hold), outer)
+    law = TRACKING_LAWS[s.outer]
+    return ControlLaw(make_torque_loop(params, s), s.reference(), law(arm, law.Gains(**s.outer_gains())))
 
 
 def hybrid_law(s: HybridSettings, params: RobotParams, arm: ArmModel) -> ControlLaw:
     """E4's law on the arm the controllers know: the circle, (36)-(37), the torque loop of ``s``."""
-    circle = TableCircle(force_n=s.force_n, laps=s.laps)
-    return ControlLaw(make_torque_loop(params, s), circle, HybridForce(arm, HybridGains(s.kp_per_s2, s.kv_per_s)))
+    return ControlLaw(make_torque_loop(params, s), s.reference(), HybridForce(arm, HybridGains(**s.outer_gains())))
 
 
 def trajectory_setup(
@@ -122,7 +135,7 @@ def run_trajectory(s: TrajectorySettings, ps: PlantSettings, seed: int = 0) -> t
 
 def hybrid_setup(s: HybridSettings, ps: PlantSettings, params: RobotParams | None = None, arm: ArmModel | None = None) -> Setup:
     """E4: hybrid control (36)-(37) with the F/T sensor only monitored."""
-    circle = TableCircle(force_n=s.force_n, laps=s.laps)
+    circle = s.reference()
     table = e4_table(circle, s.step_force_n or s.force_n, s.table_friction, s.table_slip_m_s)
     plant = make_plant(ps, (), params, arm, table=table)
     law = hybrid_law(s, plant.params, plant.nominal_arm)

@@ -266,6 +266,7 @@ def rk4_step(plant: Plant, t: float, x, i_cmd_ma, h: float, n_sub: int) -> list[
     i_cmd = np.asarray(i_cmd_ma, dtype=float)
     if plant.compiled:
         return kernel.rk4(t, x, i_cmd, h, n_sub, *plant._arrays(), plant._S).tolist()
+
     def f(t, y):
         dx = np.zeros(plant.n_states)
         plant._staged_derivative(t, y, i_cmd, dx)
