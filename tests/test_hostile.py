@@ -18,6 +18,7 @@ import tempfile
 import threading
 import time
 import tracemalloc
+import types
 import zipfile
 from pathlib import Path
 
@@ -133,20 +134,39 @@ def test_every_file_counts_whatever_its_name_and_the_recording_too(lab):
         _wait(lambda: len(notices(browser, "File refused")) > before, 5.0, "the recording's refusal")
 
 
+def _bare_panel(folder: str):
+    """A DiagnosePanel without a page: its files in ``folder``, refusals collected."""
+    panel = dp.DiagnosePanel.__new__(dp.DiagnosePanel)
+    panel.folder = Path(folder)
+    panel.runs_dir = panel.folder / "runs"
+    panel.runs_dir.mkdir()
+    panel.refused = []
+    panel._refuse, panel._show_files = panel.refused.append, lambda: None
+    panel._files_lock = threading.Lock()
+    return panel
+
+
+def test_recordings_are_numbered_one_by_one_whatever_their_channels():
+    """The twin-torque recording has two runs; the next recording is session2, not session3."""
+    data = zipped(recording(100))
+    with tempfile.TemporaryDirectory() as d:
+        panel = _bare_panel(d)
+        panel.view = types.SimpleNamespace(recording_zip=lambda: data)
+        for _ in range(3):
+            panel.add_recording()
+        assert [p.name for p in panel.runs()] == [
+            f"session{n}_{c}.csv" for n in (1, 2, 3) for c in ("nonlinear", "proportional")
+        ] and not panel.refused
+
+
 def test_the_bytes_on_disk_per_session_are_capped():
     big = b"t," + b"0" * (dp.MAX_SESSION_BYTES // 6)
     with tempfile.TemporaryDirectory() as d:
-        panel = dp.DiagnosePanel.__new__(dp.DiagnosePanel)
-        panel.folder = Path(d)
-        panel.runs_dir = panel.folder / "runs"
-        panel.runs_dir.mkdir()
-        refused = []
-        panel._refuse, panel._show_files = refused.append, lambda: None
-        panel._files_lock = threading.Lock()
+        panel = _bare_panel(d)
         for k in range(8):
             panel.add_file(f"big{k}.csv", big[: MAX_UPLOAD_BYTES - 1])
         total = sum(p.stat().st_size for p in panel.runs_dir.iterdir())
-        assert total <= dp.MAX_SESSION_BYTES and refused and "MB" in refused[-1]
+        assert total <= dp.MAX_SESSION_BYTES and panel.refused and "MB" in panel.refused[-1]
 
 
 # --- item 4: seats ---------------------------------------------------------------------------------

@@ -250,14 +250,16 @@ class DiagnosePanel:
         self.add_file(f.name, f.content)
 
     def add_recording(self) -> None:
-        """Add the session's recording as runs ``session<n>_<channel>``, within the same limits."""
+        """Add the session's recording as runs ``session<n>_<channel>`` (n = 1, 2, ... a recording,
+        whatever its number of channels), within the same limits."""
         try:
             data = self.view.recording_zip()
         except ValueError as e:
             return self._refuse(str(e))
         try:
             with self._files_lock, zipfile.ZipFile(io.BytesIO(data)) as z:
-                n = len(self.runs())
+                taken = [re.match(r"session(\d+)_", p.name) for p in self.runs()]
+                n = 1 + max((int(m.group(1)) for m in taken if m), default=0)
                 members = z.infolist()
                 self._add_files(
                     [f"session{n}_{Path(m.filename).stem}{Path(m.filename).suffix}" for m in members],
