@@ -29,7 +29,8 @@ from lab.sim.mystery import draw_mystery, seed_among
 class _Seat:
     """What the teacher reads of a seat: its engine, lesson panel, and what it is sent."""
 
-    def __init__(self) -> None:
+    def __init__(self, seat: int) -> None:
+        self.seat = seat
         self.engine = SimpleNamespace(t=3.0, settings=Settings())
         self.paused = False
         self.notices: list[str] = []
@@ -48,8 +49,8 @@ class _Seat:
 
 @pytest.fixture()
 def teacher():
-    seats = [_Seat(), _Seat()]
-    lab = SimpleNamespace(seats=lambda: list(enumerate(seats)), max_sessions=12, lessons=discover_lessons())
+    seats = [_Seat(1), _Seat(2)]  # viser's client ids 40 and 41: tabs came and went before
+    lab = SimpleNamespace(seats=lambda: [(40 + k, s) for k, s in enumerate(seats)], max_sessions=12, lessons=discover_lessons())
     t = Teacher(lab, "127.0.0.1", 0)
     yield t, seats
     t.stop()
@@ -84,8 +85,8 @@ def test_the_teacher_page_needs_the_token(teacher):
     assert Teacher(SimpleNamespace(seats=list), "127.0.0.1", 0).token != t.token  # drawn afresh
 
 
-def test_the_teacher_page_numbers_the_seats_from_1(teacher):
-    t, _ = teacher  # viser's client ids 0 and 1
+def test_the_teacher_page_numbers_the_seats_as_their_tabs_do(teacher):
+    t, _ = teacher
     page = _get(t.url("127.0.0.1"))[1]
     assert re.findall(r"<tr><td>(\d+)</td>", page) == ["1", "2"]
     body = _get(t.url("127.0.0.1").replace("/teacher?", "/teacher/seats.json?"))[1]
@@ -96,8 +97,10 @@ def test_notice_and_mystery_reach_every_seat_only_with_the_token(teacher):
     t, seats = teacher
     assert _post(t, "notice", token="wrong", message="hi") == 403
     assert all(not s.notices for s in seats)
+    assert 'id="sent"' not in _get(t.url("127.0.0.1"))[1]
     _post(t, "notice", token=t.token, message="Five minutes left")
     assert [s.notices for s in seats] == [["Five minutes left"]] * 2
+    assert re.search(r"Done, \d\d:\d\d:\d\d: notice sent to 2 seats: .Five minutes left", _get(t.url("127.0.0.1"))[1])
     assert _post(t, "mystery", token=t.token, seed="-3") == 400
     assert _post(t, "mystery", token="wrong", seed="7") == 403
     _post(t, "mystery", token=t.token, seed="9")  # a payload: lesson 5 can show it
@@ -105,6 +108,10 @@ def test_notice_and_mystery_reach_every_seat_only_with_the_token(teacher):
     lesson5 = next(les for les in discover_lessons() if les.number == 5)
     assert [s.mysteries for s in seats] == [[9, seed_among(7, lesson5.mystery_effects)]] * 2
     assert draw_mystery(7).effect == "leakage" and seats[0].mysteries[1] > 7
+    page = _get(t.url("127.0.0.1"))[1]  # the teacher sees it done, and the answer folded away
+    moved = seats[0].mysteries[1]
+    assert f"mystery seed {moved} started on 2 seats (seed 7 hides an effect lesson 5 cannot show" in page
+    assert "<details><summary>The answer" in page and draw_mystery(moved).reveal() in page
 
 
 def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():

@@ -760,6 +760,7 @@ def test_teacher_page_lists_the_seats_and_refuses_a_wrong_token(browser, server,
         with teacher.expect_navigation():
             teacher.get_by_role("button", name="Send to all seats").click()
         assert teacher.url == server.teacher_url, teacher.url  # back on the list after the POST
+        assert "notice sent to" in teacher.locator("#sent").inner_text()  # and it says it was sent
         for page in (page1, page2):
             page.locator("p", has_text="From the teacher: Five minutes left").wait_for(timeout=60_000)
         _save(page2, shots, "c_teacher_notice.png")

@@ -461,9 +461,9 @@ def test_the_session_cap():
                 assert list(capped.sessions.values()) == [view]
             finally:
                 second.close()
-        # the seat frees when the first tab leaves
+        # the seat frees when the first tab leaves, and keeps its number (viser's client ids are 0, 1, 2)
         with session(capped) as (third, view3):
-            assert view3 is not view
+            assert view3 is not view and view.seat == view3.seat == 1
     finally:
         capped.stop()
 

@@ -134,6 +134,24 @@ def test_every_file_counts_whatever_its_name_and_the_recording_too(lab):
         _wait(lambda: len(notices(browser, "File refused")) > before, 5.0, "the recording's refusal")
 
 
+def test_a_teachers_mystery_sent_while_a_lesson_opens_is_not_lost(lab):
+    """The lesson reads the plant's mystery, then restarts its run: a mystery the teacher starts in
+    between used to be overwritten by the lesson's plain plant."""
+    with session(lab) as (browser, view):
+        one = next(k for k, les in enumerate(view.lesson.lessons) if les.number == 1)
+        restart, teacher = view.restart, threading.Thread(target=view.start_mystery, args=(9,))
+
+        def restart_while_the_teacher_sends(*args, **kw):
+            teacher.start()
+            teacher.join(1.0)  # it waits for the lesson's run (or, before the fix, got in first)
+            restart(*args, **kw)
+
+        view.restart = restart_while_the_teacher_sends
+        view.lesson.open(one)
+        teacher.join(10.0)
+        assert not teacher.is_alive() and view.engine.settings.mystery_seed == 9
+
+
 def _bare_panel(folder: str):
     """A DiagnosePanel without a page: its files in ``folder``, refusals collected."""
     panel = dp.DiagnosePanel.__new__(dp.DiagnosePanel)

@@ -212,7 +212,7 @@ class _Gui:
 
 
 def _panel(lessons):
-    from threading import Lock
+    from threading import Lock, RLock
     from types import SimpleNamespace
 
     from lab.dashboard.lesson_panel import LessonPanel
@@ -224,6 +224,7 @@ def _panel(lessons):
         restart=lambda settings, mystery_seed: applied.append(("restart", settings)),
         apply=lambda settings: applied.append(("apply", settings)),
         lock=Lock(),
+        changes=RLock(),
         engine=SimpleNamespace(settings=SimpleNamespace(mystery_seed=-1), lesson_state={}),
     )
     return LessonPanel(view, lessons), gui.handles, applied

@@ -74,10 +74,11 @@ def _series(label: str, colour: str, width: float = 1.5, dash: list | None = Non
 class SessionView:
     """The page of one browser tab and its simulations."""
 
-    def __init__(self, client: viser.ClientHandle, urdf: yourdfpy.URDF, lessons: list | None = None) -> None:
-        self.client = client
+    def __init__(self, client: viser.ClientHandle, urdf: yourdfpy.URDF, lessons: list | None = None, seat: int = 1) -> None:
+        self.client, self.seat = client, seat  #: seat: this tab's number in the class, 1..max_sessions
         self.lessons_available = lessons if lessons is not None else []
-        self.lock = threading.Lock()
+        self.lock = threading.Lock()  #: the simulations: held while they step or are rebuilt
+        self.changes = threading.RLock()  #: one change of a whole run at a time (the page's callbacks, the teacher's thread)
         self.engine = Engine()
         self.paused = False
         self._credit = 0.0
@@ -162,7 +163,8 @@ class SessionView:
         gui = self.client.gui
         s = self.engine.settings
         gui.add_markdown(
-            "**pneumatic-lab** · Bobrow & McDonell's pneumatic 3R arm · bars by the base: chamber pressures (A blue, B red)"
+            f"**pneumatic-lab** · seat {self.seat} · Bobrow & McDonell's pneumatic 3R arm · bars by the base: "
+            "chamber pressures (A blue, B red)"
         )
         self.capacity_notice = gui.add_markdown("", visible=False)
         with gui.add_folder("Experiment"):
@@ -417,7 +419,8 @@ class SessionView:
 
     def start_mystery(self, seed: int) -> None:
         """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one)."""
-        self._changed(mystery_seed=seed)
+        with self.changes:  # not inside a lesson opening, which would start its run without it
+            self._changed(mystery_seed=seed)
         self.diagnose.mystery_text.content = "*The teacher started a mystery plant: record, diagnose, then reveal.*"
 
     def known_effects(self) -> list[str]:
@@ -652,7 +655,7 @@ class LabServer:
         self.urdf = yourdfpy.URDF.load(DEFAULT_URDF)
         self.lessons = discover_lessons()
         self.sessions: dict[int, SessionView] = {}
-        self._seating: set[int] = set()  #: clients whose seat is taken, their session being built
+        self._seating: dict[int, int] = {}  #: client -> seat taken, its session being built
         self._left: set[int] = set()  #: of those, the ones that closed meanwhile
         self._lock = threading.Lock()
         self._running = True
@@ -676,8 +679,9 @@ class LabServer:
         cid = client.client_id
         with self._lock:
             seated = self._running and len(self.sessions) + len(self._seating) < self.max_sessions
-            if seated:
-                self._seating.add(cid)
+            if seated:  # the lowest seat number free: a class's seats stay 1..max_sessions as tabs come and go
+                taken = {v.seat for v in self.sessions.values()} | set(self._seating.values())
+                seat = self._seating[cid] = min(set(range(1, self.max_sessions + 1)) - taken)
         if not seated:
             n = self.max_sessions
             client.gui.add_markdown(
@@ -689,10 +693,10 @@ class LabServer:
         view = None
         try:
             guard_values(client, lambda why: client.add_notification("Value refused", why, color="red", auto_close_seconds=5.0))
-            view = SessionView(client, self.urdf, self.lessons)
+            view = SessionView(client, self.urdf, self.lessons, seat)
         finally:
             with self._lock:
-                self._seating.discard(cid)
+                self._seating.pop(cid, None)
                 gone = cid in self._left or not self._running
                 self._left.discard(cid)
                 if view is not None and not gone:

@@ -94,12 +94,13 @@ class LessonPanel:
         """Open a lesson (None: the free lab) at its first step, from its own starting settings. A
         mystery plant running (the teacher may start one before the class opens lesson 5) stays
         in a lesson that hides one (moved to an effect it can show, :func:`seed_among`); any other
-        lesson starts without it."""
-        self.index, self.step = index, 0
-        self.view.engine.lesson_state.clear()
-        seed, les = self.view.engine.settings.mystery_seed, self.lesson
-        keep = seed >= 0 and les is not None and bool(les.mystery_effects)
-        self.view.restart(self.baseline(), mystery_seed=seed_among(seed, les.mystery_effects) if keep else -1)
+        lesson starts without it. A teacher's mystery arriving meanwhile waits for the lesson's run."""
+        with self.view.changes:
+            self.index, self.step = index, 0
+            self.view.engine.lesson_state.clear()
+            seed, les = self.view.engine.settings.mystery_seed, self.lesson
+            keep = seed >= 0 and les is not None and bool(les.mystery_effects)
+            self.view.restart(self.baseline(), mystery_seed=seed_among(seed, les.mystery_effects) if keep else -1)
         if seed >= 0 and not keep:
             where = f"lesson {les.number} starts" if les else "the free lab starts"
             self.view.diagnose.mystery_text.content = f"*The mystery plant was taken out: {where} from the plain plant.*"

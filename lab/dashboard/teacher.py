@@ -20,7 +20,7 @@ from dataclasses import asdict
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from urllib.parse import parse_qs, urlsplit
 
-from lab.sim.mystery import seed_among
+from lab.sim.mystery import draw_mystery, seed_among
 
 SAMPLE_S = 2.0  #: how often each seat's simulated time is sampled for its sim/real ratio
 MAX_NOTICE_CHARS = 500
@@ -35,6 +35,7 @@ class Teacher:
         self._ratio: dict[int, float | None] = {}
         self._last: dict[int, tuple[float, float]] = {}
         self._running = True
+        self.sent: tuple[str, str] | None = None  #: the last thing sent and its answer ("" for a notice), confirmed on the page
         handler = type("Handler", (_Handler,), {"teacher": self})
         self.http = ThreadingHTTPServer((host, port), handler)
         self.http.daemon_threads = True
@@ -79,7 +80,7 @@ class Teacher:
             ratio = self._ratio.get(cid)
             out.append(
                 {
-                    "seat": cid + 1,  # viser numbers its clients from 0, a class its seats from 1
+                    "seat": view.seat,  # the number its tab shows, 1..max_sessions
                     **summary,
                     "challenge": scores,
                     "mode": view.engine.settings.mode,
@@ -99,16 +100,20 @@ class Teacher:
         views = [view for _, view in self.lab.seats()]
         for view in views:
             view.notice(text)
+        self.sent = (f"{time.strftime('%H:%M:%S')}: notice sent to {_seats(len(views))}: \u201c{text}\u201d", "")
         return len(views)
 
     def start_mystery(self, seed: int) -> int:
         """The same hidden effect in every seat's plants; returns the seats. It is the first seed from
         ``seed`` on that hides an effect lesson 5 can show (:func:`seed_among`): 0 would hide a delay."""
         effects = next((les.mystery_effects for les in self.lab.lessons if les.mystery_effects), ())
-        seed = seed_among(seed, effects) if effects else seed
+        used = seed_among(seed, effects) if effects else seed
         views = [view for _, view in self.lab.seats()]
         for view in views:
-            view.start_mystery(seed)
+            view.start_mystery(used)
+        moved = "" if used == seed else f" (seed {seed} hides an effect lesson 5 cannot show, so the next that can)"
+        said = f"{time.strftime('%H:%M:%S')}: mystery seed {used} started on {_seats(len(views))}{moved}"
+        self.sent = (said, draw_mystery(used).reveal())
         return len(views)
 
     def page(self) -> str:
@@ -124,12 +129,18 @@ class Teacher:
             )
         body = "".join(rows) or '<tr><td colspan="7">No seat taken.</td></tr>'
         token = e(self.token)
+        sent = ""
+        if self.sent is not None:
+            said, answer = self.sent
+            sent = f'<p id="sent" role="status" style="background:#e6f4e6;padding:.4em">Done, {e(said)}.</p>'
+            if answer:
+                sent += f"<details><summary>The answer (for you: the seats do not show it)</summary>{e(answer)}</details>"
         return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>pneumatic-lab: teacher</title>
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
 td,th{{border:1px solid #bbb;padding:.25em .7em;text-align:left}}</style></head><body>
 <h1>pneumatic-lab: the class</h1>
-<p>{len(rows)} seat(s) of {self.lab.max_sessions}. Refreshes every 5 s.</p>
+{sent}<p>{len(rows)} seat(s) of {self.lab.max_sessions}. Refreshes every 5 s.</p>
 <table id="seats"><tr><th>seat</th><th>lesson</th><th>step</th><th>objectives passed</th>
 <th>tuning challenge (fewest changes)</th><th>experiment</th><th>sim / real time</th></tr>{body}</table>
 <h2>Notice to every seat</h2>
@@ -140,9 +151,10 @@ td,th{{border:1px solid #bbb;padding:.25em .7em;text-align:left}}</style></head>
 <form method="post" action="/teacher/mystery"><input type="hidden" name="token" value="{token}">
 <input name="seed" type="number" min="0" max="2147483646" required placeholder="a seed">
 <button type="submit">Start it on all seats</button></form>
-<script>/* refresh the list every 5 s, unless the teacher is typing a notice or a seed */
+<script>/* refresh the list every 5 s, unless the teacher is typing a notice or a seed or reading what was sent */
 setInterval(() => {{ if (!Array.from(document.querySelectorAll("input:not([type=hidden])")).some(i => i.value)
-  && document.activeElement.tagName !== "INPUT") location.reload(); }}, 5000);</script>
+  && document.activeElement.tagName !== "INPUT" && !document.querySelector("details[open]"))
+  location.reload(); }}, 5000);</script>
 </body></html>
 """
 
@@ -150,6 +162,10 @@ setInterval(() => {{ if (!Array.from(document.querySelectorAll("input:not([type=
         self._running = False
         self.http.shutdown()
         self.http.server_close()
+
+
+def _seats(n: int) -> str:
+    return f"{n} seat{'' if n == 1 else 's'}"
 
 
 class _Handler(BaseHTTPRequestHandler):
