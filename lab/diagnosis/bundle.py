@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lab.diagnosis.chamber import ChamberBatch, ChamberLevel
+from lab.diagnosis.chamber import ChamberBatch, ChamberLevel, window_noise_weights
 from lab.diagnosis.data import RunData
 from lab.diagnosis.flows import ValveSet, plant_band
 from lab.diagnosis.model import Model
@@ -79,8 +79,8 @@ class Bundle:
         self._supply: dict = {}
         self.set_model(model or Model())
         # sensitivity of the windows to their start value, the noise correction of each window
-        nominal = self.chamber_errors([{} for _ in runs]) if self.model.terms else self.base_errors
-        self.paper_sse = [np.sum(e * e, axis=2) for e in nominal]  #: the paper's model's, without known effects
+        nominal, self.paper_sse = self.chamber_run([{} for _ in runs]) if self.model.terms else (self.base_errors, self.base.sse)
+        #: paper_sse: the paper's model's sums of squares, without known effects
         shifted = self.chamber_errors([{} for _ in runs], p0=[c.p_anchor[c.starts] + SENSITIVITY_PA for c in self.chambers])
         self.phi = [(e - e1) / SENSITIVITY_PA for e, e1 in zip(nominal, shifted)]
         self.correction = []  #: (n_w, 6) expected noise of the window errors beyond the reference's
@@ -105,8 +105,8 @@ class Bundle:
         its window errors (``base_errors``, ``base``) and torque errors (``base_rigid``)."""
         self.model = model
         self.base_inputs = [model.chamber_inputs(self, n) for n in range(len(self.runs))]
-        self.base_errors = self.chamber_errors(self.base_inputs)
-        self.base = ChamberResult([np.sum(e * e, axis=2) for e in self.base_errors], [e[:, :, -1] for e in self.base_errors])
+        self.base_errors, sse = self.chamber_run(self.base_inputs)
+        self.base = ChamberResult(sse, [e[:, :, -1] for e in self.base_errors])
         self.base_rigid = model.rigid_errors(self)
 
     def heat_flows(self, n: int, film) -> np.ndarray:
@@ -162,36 +162,39 @@ class Bundle:
         )
 
     # ------------------------------------------------------------------ simulation
-    def chamber_errors(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
-        """Every run's window errors (n_w, 6, n_h) for the per-run simulator inputs (``i_v``,
-        ``ps``, ``u_extra``; see :meth:`ChamberLevel.simulate`), all runs simulated together."""
-        out: list = [None] * len(self.runs)
+    def chamber_run(self, inputs: list[dict], p0: list[np.ndarray] | None = None, keep: bool = True):
+        """(every run's window errors (n_w, 6, n_h), None unless ``keep``; their sums of squares
+        per window (n_w, 6)) for the per-run simulator inputs (``i_v``, ``ps``, ``u_extra``;
+        see :meth:`ChamberBatch.errors`), all runs simulated together."""
+        errors: list = [None] * len(self.runs)
+        sse: list = [None] * len(self.runs)
         if p0 is None:  # each model starts its windows from its own start values
             p0 = [c.start_values(**d)[c.starts] if d else c.p_anchor[c.starts] for c, d in zip(self.chambers, inputs)]
         for batch, idx in self.batches:
-            sims = batch.simulate([inputs[n] for n in idx], [p0[n] for n in idx])
-            for n, p_sim in zip(idx, sims):
-                out[n] = self.chambers[n].errors(p_sim)
-        return out
+            e, s = batch.errors([inputs[n] for n in idx], [p0[n] for n in idx], keep)
+            for k, n in enumerate(idx):
+                errors[n], sse[n] = (e[k] if keep else None), s[k]
+        return (errors if keep else None), sse
+
+    def chamber_errors(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
+        """Every run's window errors (n_w, 6, n_h) (:meth:`chamber_run`)."""
+        return self.chamber_run(inputs, p0)[0]
 
     def chamber_sse(self, inputs: list[dict]) -> list[np.ndarray]:
-        return [np.sum(e * e, axis=2) for e in self.chamber_errors(inputs)]
+        """Every run's sums of squared window errors (n_w, 6), the errors themselves not kept."""
+        return self.chamber_run(inputs, keep=False)[1]
 
-    def chamber_result(self, inputs: list[dict]) -> ChamberResult:
-        """The sums of squares, end errors and test weights of one model's windows."""
-        errors = self.chamber_errors(inputs)
+    def chamber_result(self, inputs: list[dict], run: tuple | None = None) -> ChamberResult:
+        """The sums of squares, end errors and test weights of one model's windows (``run``:
+        its :meth:`chamber_run` when already simulated)."""
+        errors, sse = run or self.chamber_run(inputs)
         weights = []
         for c, e0, e1, phi in zip(self.chambers, self.base_errors, errors, self.phi):
-            delta = np.where(c.held[:, None, None], e0 - e1, 0.0)
-            w = np.zeros((c.n, 6))
-            for m in range(c.n_h):
-                w[c.starts + 1 + m] += delta[:, :, m]  # each sample's own noise (starts unique per step)
-            anchor = np.sum(phi * delta, axis=2)  # the start estimates' noise, through the windows
+            w = np.zeros((c.n, 6))  # each sample's own noise, and the start estimates' through the windows
             offsets, kern = c.kernel
-            for off, a in zip(offsets, kern):
-                np.add.at(w, c.starts + off, -a * anchor)
+            window_noise_weights(e0, e1, phi, c.held, c.starts, offsets, kern, w)
             weights.append(w)
-        return ChamberResult([np.sum(e * e, axis=2) for e in errors], [e[:, :, -1] for e in errors], weights)
+        return ChamberResult(sse, [e[:, :, -1] for e in errors], weights)
 
     # ------------------------------------------------------------------ metric
     @property

@@ -125,10 +125,6 @@ class ChamberLevel:
         csum = np.vstack([np.zeros((1, 3)), np.cumsum(cur, axis=0)])
         mean_i = (csum[ends] - csum[self.starts]) / self.n_h
         self.open = np.hstack([mean_i, mean_i]) >= OPEN_MA  #: (n_w, 6) valve passing flow
-        from numpy.lib.stride_tricks import sliding_window_view
-
-        #: (n_w, 6, n_h) measured pressures at each window's samples t0+dt .. t0+H
-        self.measured = sliding_window_view(self.p, self.n_h, axis=0)[self.starts + 1]
         ref = (self.p - self.p_anchor) ** 2  # the error of a start estimate at its own sample
         cref = np.vstack([np.zeros((1, 6)), np.cumsum(ref, axis=0)])
         #: (n_w, 6) sum over each window of the squared "age zero" error: the same samples'
@@ -187,17 +183,6 @@ class ChamberLevel:
             ps_arg, band = ps[:, None], plant_band(self.p_atm, ps[:, None])
         ua, ub = self.valves.flows(i_v, self.p_est[:, :3], self.p_est[:, 3:], ps_arg, *band)
         return np.hstack([ua, ub])
-
-    def simulate(self, i_v=None, ps=None, u_extra=None, p0=None) -> np.ndarray:
-        """Simulated pressures (n_w, 6, n_h) at each window's samples, from ``p0`` (default:
-        the start estimates) with the currents ``i_v`` (n, 3) held over each row (default: the
-        logged ones), the supply ``ps`` (n,) (default: the sidecar's, constant) and extra flows
-        ``u_extra`` (n, 6) [W] (see :class:`ChamberBatch`)."""
-        return ChamberBatch([self]).simulate([{"i_v": i_v, "ps": ps, "u_extra": u_extra}], None if p0 is None else [p0])[0]
-
-    def errors(self, p_sim: np.ndarray) -> np.ndarray:
-        """(n_w, 6, n_h) prediction errors: measured minus simulated pressures [Pa]."""
-        return self.measured - p_sim
 
     # ------------------------------------------------------------------ one-step view
     def rate_residual(self, i_v=None, ps=None, u_extra=None) -> np.ndarray:
@@ -260,25 +245,105 @@ def _temperatures(u, film, aw, pv, p, dv, r_mdot, tw, km1, dt, out):
 
 
 @jit.kernel
-def _midpoint_windows(k0, k1, k2, lo, hi, g1, g2, w1, w2, p, stride, dt, out):
-    """The midpoint rule of :class:`ChamberBatch` over every window (rows w*stride .. + n_h):
-    ``out[w, c, m]`` chamber c's pressure after step m from ``p[w, c]`` (compiled; the six
-    chambers side by side in the inner loop, as independent chains)."""
+def _pairwise_sum(x, n):
+    """The sum of ``x[:n]`` in numpy's order (its pairwise summation of a contiguous axis: the
+    same float as ``np.sum``), for the compiled kernels below (compiled)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += x[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3, r4, r5, r6, r7 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
+        i = 8
+        while i < n - n % 8:
+            r0, r1, r2, r3 = r0 + x[i], r1 + x[i + 1], r2 + x[i + 2], r3 + x[i + 3]
+            r4, r5, r6, r7 = r4 + x[i + 4], r5 + x[i + 5], r6 + x[i + 6], r7 + x[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += x[i]
+            i += 1
+        return res
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(x, half) + _pairwise_sum(x[half:], n - half)
+
+
+#: windows stepped side by side in :func:`_midpoint_windows` (independent chains for the CPU)
+_BLOCK = 4
+
+
+@jit.kernel
+def _midpoint_windows(k0, k1, k2, lo, hi, g1, g2, w1, w2, p, stride, dt, meas, out, sse):
+    """The midpoint rule of :class:`ChamberBatch` over every window (rows w*stride .. + n_h)
+    from ``p[w, c]``, compared with the measured pressures ``meas`` (rows, 6): ``sse[w, c]``
+    the sum of chamber c's squared errors meas - P over the window (numpy's order), and,
+    unless ``out`` is empty, ``out[w, c, m]`` the error after step m (compiled; a few
+    windows' six chambers side by side in the inner loops, as independent chains)."""
     half = 0.5 * dt
-    pw = np.empty(6)
-    for w in range(out.shape[0]):
-        for c in range(6):
-            pw[c] = p[w, c]
-        for m in range(out.shape[2]):
-            r = w * stride + m
+    n_w, n_h = p.shape[0], out.shape[2]
+    keep = out.shape[0] > 0
+    pw = np.empty((_BLOCK, 6))
+    sq = np.empty((_BLOCK, 6, n_h))
+    for w0 in range(0, n_w, _BLOCK):
+        nb = min(_BLOCK, n_w - w0)
+        for b in range(nb):
             for c in range(6):
-                a0, a1, a2, x = k0[r, c], k1[r, c], k2[r, c], pw[c]
-                pc = min(max(x, lo[r, c]), hi[r, c])
-                ph = x + half * (g1[r, c] * (a0 + (a1 + a2 * pc) * pc) + w1[r, c] * x)
-                pc = min(max(ph, lo[r, c]), hi[r, c])
-                x = x + dt * (g2[r, c] * (a0 + (a1 + a2 * pc) * pc) + w2[r, c] * ph)
-                pw[c] = x
-                out[w, c, m] = x
+                pw[b, c] = p[w0 + b, c]
+        for m in range(n_h):
+            for b in range(nb):
+                r = (w0 + b) * stride + m
+                for c in range(6):
+                    a0, a1, a2, x = k0[r, c], k1[r, c], k2[r, c], pw[b, c]
+                    pc = min(max(x, lo[r, c]), hi[r, c])
+                    ph = x + half * (g1[r, c] * (a0 + (a1 + a2 * pc) * pc) + w1[r, c] * x)
+                    pc = min(max(ph, lo[r, c]), hi[r, c])
+                    x = x + dt * (g2[r, c] * (a0 + (a1 + a2 * pc) * pc) + w2[r, c] * ph)
+                    pw[b, c] = x
+                    e = meas[r + 1, c] - x
+                    sq[b, c, m] = e * e
+                    if keep:
+                        out[w0 + b, c, m] = e
+        for b in range(nb):
+            for c in range(6):
+                sse[w0 + b, c] = _pairwise_sum(sq[b, c], n_h)
+
+
+@jit.kernel
+def window_noise_weights(e0, e1, phi, held, starts, offsets, kern, w):
+    """Into ``w`` (n, 6), zeroed: the weights of :meth:`lab.diagnosis.bundle.Bundle.chamber_result`,
+    d = e0 - e1 on the held-out windows: each sample's sum of the d of the windows that see it
+    (oldest window last), then minus kern_m sum_t phi d of each window at its start's offset m
+    (the start estimates' noise) — numpy's order of additions (compiled)."""
+    n_w, n_h = e0.shape[0], e0.shape[2]
+    n = w.shape[0]
+    first = 0  # the first window whose samples reach row k
+    for k in range(n):
+        while first < n_w and starts[first] + n_h < k:
+            first += 1
+        last = first
+        while last < n_w and starts[last] + 1 <= k:
+            last += 1
+        for wi in range(last - 1, first - 1, -1):  # step m = k - 1 - start rising
+            if held[wi]:
+                m = k - 1 - starts[wi]
+                for c in range(6):
+                    w[k, c] += e0[wi, c, m] - e1[wi, c, m]
+    prod = np.empty(n_h)
+    anchor = np.zeros((n_w, 6))
+    for wi in range(n_w):
+        if held[wi]:
+            for c in range(6):
+                for m in range(n_h):
+                    prod[m] = phi[wi, c, m] * (e0[wi, c, m] - e1[wi, c, m])
+                anchor[wi, c] = _pairwise_sum(prod, n_h)
+    for j in range(len(offsets)):
+        a = -kern[j]
+        for wi in range(n_w):
+            if held[wi]:
+                for c in range(6):
+                    w[starts[wi] + offsets[j], c] += a * anchor[wi, c]
 
 
 class ChamberBatch:
@@ -292,7 +357,7 @@ class ChamberBatch:
 
         dP/dt = (k-1)/V (K0 + u_extra + K1 Pc + K2 Pc^2) - k dV/dt P / V,  Pc = clip(P, lo, hi),
 
-        and each step of the midpoint rule costs a few array operations over all windows.
+    and each step of the midpoint rule costs a few operations per window and chamber (compiled).
     """
 
     def __init__(self, levels: list[ChamberLevel]) -> None:
@@ -321,7 +386,7 @@ class ChamberBatch:
         self.g2 = self._cat([km1 / lv.v_mid for lv in levels])
         self.w1 = self._cat([-k * lv.dv / lv.v for lv in levels])
         self.w2 = self._cat([-k * lv.dv_mid / lv.v_mid for lv in levels])
-        self.p_anchor = self._cat([lv.p_anchor for lv in levels])
+        self.p_meas = self._cat([lv.p for lv in levels])  #: the measured pressures [Pa]
 
     def _cat(self, arrays: list[np.ndarray]) -> np.ndarray:
         """Concatenate per-run (n, ...) arrays, each padded with its last row."""
@@ -354,17 +419,21 @@ class ChamberBatch:
             k0 = k0 + u_extra
         return k0, np.hstack([ka[1], kb[1]]), np.hstack([ka[2], kb[2]]), lo, hi
 
-    def simulate(self, inputs: list[dict], p0: list[np.ndarray] | None = None) -> list[np.ndarray]:
-        """Simulated window pressures (n_w, 6, n_h) of each run; ``inputs[r]`` holds run r's
-        ``i_v``, ``ps`` and ``u_extra`` (each None for the nominal)."""
+    def errors(self, inputs: list[dict], p0: list[np.ndarray], keep: bool = True) -> tuple[list | None, list[np.ndarray]]:
+        """Each run's window errors, measured minus simulated pressures (n_w, 6, n_h) [Pa]
+        (None unless ``keep``), and their sums of squares over each window (n_w, 6) [Pa^2]:
+        the windows simulated from the start values ``p0[r]`` (n_w, 6) with ``inputs[r]``,
+        run r's currents ``i_v`` (n, 3) held over each row, supply ``ps`` (n,) and extra
+        flows ``u_extra`` (n, 6) [W] (each None or absent for the logged currents, the
+        sidecar's constant supply and none)."""
         parts = [self.coefficients(lv, d.get("i_v"), d.get("ps"), d.get("u_extra")) for lv, d in zip(self.levels, inputs)]
         k0, k1, k2, lo, hi = (self._cat([p[m] for p in parts]) for m in range(5))
         six = (self.total, 6)
         rows = [np.broadcast_to(x, six) for x in (k0, k1, k2, lo, hi, self.g1, self.g2, self.w1, self.w2)]
-        p = self.p_anchor[self.starts].copy()
-        if p0 is not None:
-            for sel, start in zip(self.select, p0):
-                p[sel] = start
-        out = np.empty((len(self.starts), 6, self.n_h))
-        _midpoint_windows(*rows, p, self.stride, self.dt, out)
-        return [out[sel] for sel in self.select]  # views, not copies
+        p = np.zeros((len(self.starts), 6))  # windows straddling two runs: from zero, dropped
+        for sel, start in zip(self.select, p0):
+            p[sel] = start
+        out = np.empty((len(self.starts) if keep else 0, 6, self.n_h))
+        sse = np.empty((len(self.starts), 6))
+        _midpoint_windows(*rows, p, self.stride, self.dt, self.p_meas, out, sse)
+        return ([out[sel] for sel in self.select] if keep else None), [sse[sel] for sel in self.select]  # views

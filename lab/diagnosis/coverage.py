@@ -32,14 +32,15 @@ from lab.sim.mystery import smallest
 def _chamber_z(bundle: Bundle, model: Model) -> dict[int, tuple[float, float]]:
     """Per joint index: (expected z, <d,d> / noise power) of ``model`` against the base model."""
     inputs = [model.chamber_inputs(bundle, n) for n in range(len(bundle.runs))]
-    errors = bundle.chamber_errors(inputs)
-    result = bundle.chamber_result(inputs)
+    run = bundle.chamber_run(inputs)
+    result = bundle.chamber_result(inputs, run)
+    held = [e0[c.held] - e1[c.held] for c, e0, e1 in zip(bundle.chambers, bundle.base_errors, run[0])]
     out = {}
     for j in range(3):
         cols = CHAMBER_JOINT == j
         dd = noise = 0.0
-        for c, e0, e1, fl in zip(bundle.chambers, bundle.base_errors, errors, bundle.floor):
-            d = (e0 - e1)[c.held][:, cols]
+        for c, d_held, fl in zip(bundle.chambers, held, bundle.floor):
+            d = d_held[:, cols]
             dd += float(np.sum(d * d))
             noise += float(np.sum(fl[c.held][:, cols]))
         var = bundle.chamber_noise_var(result.weights, cols)
