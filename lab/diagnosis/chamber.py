@@ -270,44 +270,56 @@ def _pairwise_sum(x, n):
     return _pairwise_sum(x, half) + _pairwise_sum(x[half:], n - half)
 
 
-#: windows stepped side by side in :func:`_midpoint_windows` (independent chains for the CPU)
-_BLOCK = 4
-
-
 @jit.kernel
 def _midpoint_windows(k0, k1, k2, lo, hi, g1, g2, w1, w2, p, stride, dt, meas, out, sse):
-    """The midpoint rule of :class:`ChamberBatch` over every window (rows w*stride .. + n_h)
+    """The midpoint rule of :class:`ChamberBatch` over every window w (rows w*stride .. + n_h)
     from ``p[w, c]``, compared with the measured pressures ``meas`` (rows, 6): ``sse[w, c]``
     the sum of chamber c's squared errors meas - P over the window (numpy's order), and,
-    unless ``out`` is empty, ``out[w, c, m]`` the error after step m (compiled; a few
-    windows' six chambers side by side in the inner loops, as independent chains)."""
+    unless ``out`` is empty, ``out[w, c, m]`` the error after step m (compiled).
+
+    Row by row: the windows in flight over a row share its coefficients, so they are stepped
+    side by side (one lane each, vectorised); each window's errors wait in a ring of rows
+    until its last step, then are summed. Every window sees the very operations of a
+    window-by-window loop, in the same order (the same floats)."""
     half = 0.5 * dt
     n_w, n_h = p.shape[0], out.shape[2]
     keep = out.shape[0] > 0
-    pw = np.empty((_BLOCK, 6))
-    sq = np.empty((_BLOCK, 6, n_h))
-    for w0 in range(0, n_w, _BLOCK):
-        nb = min(_BLOCK, n_w - w0)
-        for b in range(nb):
+    lanes = -(-n_h // stride)  # windows in flight at once, at most
+    lanes = -(-lanes // 8) * 8
+    x_now = np.zeros((6, lanes))  # lanes without a window step harmless values
+    ring = np.empty((6, n_h, lanes))  # errors by row (modulo n_h) and lane
+    sq = np.empty(n_h)
+    for r in range((n_w - 1) * stride + n_h):
+        if r % stride == 0 and r // stride < n_w:
+            w = r // stride
             for c in range(6):
-                pw[b, c] = p[w0 + b, c]
-        for m in range(n_h):
-            for b in range(nb):
-                r = (w0 + b) * stride + m
-                for c in range(6):
-                    a0, a1, a2, x = k0[r, c], k1[r, c], k2[r, c], pw[b, c]
-                    pc = min(max(x, lo[r, c]), hi[r, c])
-                    ph = x + half * (g1[r, c] * (a0 + (a1 + a2 * pc) * pc) + w1[r, c] * x)
-                    pc = min(max(ph, lo[r, c]), hi[r, c])
-                    x = x + dt * (g2[r, c] * (a0 + (a1 + a2 * pc) * pc) + w2[r, c] * ph)
-                    pw[b, c] = x
-                    e = meas[r + 1, c] - x
-                    sq[b, c, m] = e * e
+                x_now[c, w % lanes] = p[w, c]
+        for c in range(6):
+            a0, a1, a2, low, high = k0[r, c], k1[r, c], k2[r, c], lo[r, c], hi[r, c]
+            b1, b2, v1, v2, pm = g1[r, c], g2[r, c], w1[r, c], w2[r, c], meas[r + 1, c]
+            xc, ec = x_now[c], ring[c, r % n_h]
+            for j in range(lanes):
+                x = xc[j]
+                pc = low if low > x else x  # min(max(x, low), high)
+                pc = high if high < pc else pc
+                ph = x + half * (b1 * (a0 + (a1 + a2 * pc) * pc) + v1 * x)
+                pc = low if low > ph else ph
+                pc = high if high < pc else pc
+                x = x + dt * (b2 * (a0 + (a1 + a2 * pc) * pc) + v2 * ph)
+                xc[j] = x
+                ec[j] = pm - x
+        first = r - (n_h - 1)  # the first row of the window that ends here
+        if first >= 0 and first % stride == 0:
+            w = first // stride
+            for c in range(6):
+                q = first % n_h
+                for m in range(n_h):
+                    e = ring[c, q, w % lanes]
+                    sq[m] = e * e
                     if keep:
-                        out[w0 + b, c, m] = e
-        for b in range(nb):
-            for c in range(6):
-                sse[w0 + b, c] = _pairwise_sum(sq[b, c], n_h)
+                        out[w, c, m] = e
+                    q = q + 1 if q + 1 < n_h else 0
+                sse[w, c] = _pairwise_sum(sq, n_h)
 
 
 @jit.kernel
