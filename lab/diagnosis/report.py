@@ -30,6 +30,14 @@ def _png(fig) -> bytes:
     return png_bytes(fig, dpi=80)
 
 
+def _margins(fig, left_in: float = 0.85, bottom_in: float = 0.45, top_in: float = 0.12, right_in: float = 0.15) -> None:
+    """Fixed margins [in] for a figure whose labels are known in advance (``tight_layout``
+    measures every label first, ~60 ms a figure: kept where labels vary, the waterfall's and
+    the coverage's)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left_in / w, right=1.0 - right_in / w, bottom=bottom_in / h, top=1.0 - top_in / h)
+
+
 def _pick(result: dict, details: dict) -> tuple[Candidate | None, list[int], str]:
     """The candidate the figures show (the verdict's, else the best), its joints (0-based),
     and the level shown."""
@@ -143,7 +151,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
     for ax in axes:
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
+    _margins(fig, left_in=0.55, bottom_in=0.3, top_in=0.3)
     figs.append(("Where the gap lies: the metric by subsystem and by joint, on held-out data", _png(fig)))
     plt.close(fig)
     figs.append(_waterfall(plt, result, details))
@@ -163,7 +171,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
         ax.set_xlabel("time, runs end to end [s]", fontsize=8)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-        fig.tight_layout()
+        _margins(fig)
         js = ", ".join(f"J{j + 1}" for j in joints)
         figs.append((f"Held-out prediction errors of the {level} level on {js}, before and after {name}", _png(fig)))
         plt.close(fig)
@@ -193,7 +201,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
         ax.set_ylabel("PSD of the one-step residual", fontsize=8)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3, which="both")
-        fig.tight_layout()
+        _margins(fig)
         figs.append(("Spectra of the one-step residual before and after, and of the sensor noise alone", _png(fig)))
         plt.close(fig)
         fig, ax = plt.subplots(figsize=(9, 3.2))
@@ -212,7 +220,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
         ax.set_ylabel("mean one-step residual", fontsize=8)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-        fig.tight_layout()
+        _margins(fig)
         figs.append((f"Signature of {name}: the residual against what the effect depends on (binned means)", _png(fig)))
         plt.close(fig)
     # 5. fit cost against the parameter
@@ -225,7 +233,7 @@ def figures(result: dict, details: dict) -> list[tuple[str, bytes]]:
         ax.set_ylabel("fit cost (fitted part)", fontsize=8)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3, which="both")
-        fig.tight_layout()
+        _margins(fig)
         figs.append((f"Fit of {name}: cost on the fitted part against its parameter", _png(fig)))
         plt.close(fig)
     return figs
