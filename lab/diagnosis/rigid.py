@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from lab import jit
 from lab.diagnosis.data import RunData, noise_std, savgol
 from lab.model.arm import ArmModel
 from lab.params import RobotParams
@@ -47,14 +48,22 @@ def dahl_state(qd: np.ndarray, kappa: np.ndarray, dt: float) -> np.ndarray:
     integrated exactly over each row (speed held). s follows sgn(qd) after a travel of about
     1/kappa: large kappa is Coulomb friction, small kappa a presliding spring (LuGre-like)."""
     kappa = np.asarray(kappa, dtype=float)
+    decay = np.exp(-kappa[None, :] * np.abs(qd)[:, None] * dt)  # each row's, the speed held over it
     out = np.empty((len(qd), len(kappa)))
-    state = np.zeros(len(kappa))
-    for k in range(len(qd)):
-        out[k] = state
-        v = qd[k]
-        target = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else state)
-        state = target + (state - target) * np.exp(-kappa * abs(v) * dt)
+    _dahl_steps(np.asarray(qd, dtype=float), decay, out)
     return out
+
+
+@jit.kernel
+def _dahl_steps(qd, decay, out):
+    """The rows of :func:`dahl_state` into ``out`` (n, m), from s = 0 (compiled)."""
+    state = np.zeros(out.shape[1])
+    for k in range(out.shape[0]):
+        v = qd[k]
+        for j in range(out.shape[1]):
+            out[k, j] = state[j]
+            target = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else state[j])
+            state[j] = target + (state[j] - target) * decay[k, j]
 
 
 class RigidLevel:
