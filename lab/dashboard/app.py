@@ -2,7 +2,8 @@
 
 One loop steps every session at wall-clock rate (times its speed) and pushes the display;
 the sessions' ticks run on a small pool of threads (:data:`STEP_THREADS`) in the compiled
-core, which releases the GIL, so every core of the machine simulates; the GUI callbacks
+core, which releases the GIL, so every core of the machine simulates (a group of sessions at a
+time, in one compiled call: :data:`STEP_GROUPS`); the GUI callbacks
 (viser's thread) only change settings under the session's lock. A diverging plant resets that
 session with a notification; the others carry on.
 """
@@ -28,7 +29,7 @@ from viser.extras import ViserUrdf
 
 from lab.dashboard.capacity import max_normal_force_n, torque_capacity_nm
 from lab.dashboard.diagnose_panel import DiagnosePanel, report_figures, sweep_stale_folders
-from lab.dashboard.engine import DISPLAY_EVERY, DISPLAY_SECONDS, RECORD_SECONDS, Engine
+from lab.dashboard.engine import DISPLAY_EVERY, DISPLAY_SECONDS, RECORD_SECONDS, Engine, advance_engines
 from lab.dashboard.intake import guard_values
 from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
 from lab.dashboard.lesson_panel import LessonPanel
@@ -39,6 +40,7 @@ from lab.diagnosis.model import plant_known
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
 from lab.model.arm import DEFAULT_URDF
+from lab.sim.simulator import TickBatch
 
 #: A pass steps every session by the wall time since the last (20 ticks at 500 Hz): a session's step
 #: costs Python around its compiled ticks and GIL hand-overs between the threads, paid 25 times a
@@ -47,6 +49,11 @@ from lab.model.arm import DEFAULT_URDF
 STEP_PERIOD_S = 0.04
 #: Threads stepping the sessions: one a core (the compiled ticks run without the GIL), at most 4.
 STEP_THREADS = max(1, min(4, os.cpu_count() or 1))
+#: A pass steps the sessions in this many groups, each group's simulations in one call of the compiled
+#: core (the GIL given up and taken back once a group, not once a simulation): two a thread, so that a
+#: thread done early takes the next group
+STEP_GROUPS = 2 * STEP_THREADS
+REDRAW_S = 0.002  #: how soon the loop tries again a page left while its session stepped [s]
 GIL_SWITCH_S = 0.0005  #: Python's GIL switch interval while the lab runs [s] (sys.setswitchinterval)
 #: Seats of one server by default: a class (issue 10's 30 sessions keep real time on 2 cores)
 MAX_SESSIONS = 30
@@ -490,24 +497,35 @@ class SessionView:
 
     def tick(self, dt_wall: float) -> None:
         """Advance the simulations by the wall time elapsed (times the speed)."""
-        if self.paused:
-            return
         with self.lock:
-            e = self.engine
-            self._credit = min(self._credit + dt_wall * e.settings.speed * e.rate_hz, MAX_CATCH_UP_S * e.rate_hz)
-            n = int(self._credit)
-            if n <= 0:
-                return
-            self._credit -= n
-            try:
-                e.advance(n)
-            except SimulationDiverged as err:
-                self.diverged += 1
-                e.rebuild()
-                self._credit = 0.0
-                self.client.add_notification(
-                    "The simulation diverged and was reset", f"{err}. Try a smaller gain.", color="red", auto_close_seconds=10.0
-                )
+            n = self.ticks_due(dt_wall)
+            if n:
+                try:
+                    self.engine.advance(n)
+                except SimulationDiverged as err:
+                    self.reset_diverged(err)
+
+    def ticks_due(self, dt_wall: float) -> int:
+        """The ticks to run now for ``dt_wall`` of wall time (times the speed; none while paused),
+        taken from the session's credit (call under the lock)."""
+        if self.paused:
+            return 0
+        e = self.engine
+        self._credit = min(self._credit + dt_wall * e.settings.speed * e.rate_hz, MAX_CATCH_UP_S * e.rate_hz)
+        n = int(self._credit)
+        if n <= 0:
+            return 0
+        self._credit -= n
+        return n
+
+    def reset_diverged(self, err: SimulationDiverged) -> None:
+        """A diverged plant: the simulations rebuilt, the student told (call under the lock)."""
+        self.diverged += 1
+        self.engine.rebuild()
+        self._credit = 0.0
+        self.client.add_notification(
+            "The simulation diverged and was reset", f"{err}. Try a smaller gain.", color="red", auto_close_seconds=10.0
+        )
 
     def render(self, plots: bool = True) -> None:
         """Push one frame in one batch: the joint rotations, the pressure bars, the tip trace,
@@ -663,6 +681,7 @@ class LabServer:
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
         self._pool = ThreadPoolExecutor(max_workers=STEP_THREADS, thread_name_prefix="lab-step")
+        self._batches = [TickBatch() for _ in range(STEP_GROUPS)]  #: each group's compiled call
         self.thread = threading.Thread(target=self._loop, name="lab-sim", daemon=True)
         self.thread.start()
         self.teacher = Teacher(self, host, teacher_port) if teacher_port is not None else None
@@ -738,14 +757,20 @@ class LabServer:
             dt, last = now - last, now
             with self._lock:
                 sessions = dict(self.sessions)
-            pending = {self._pool.submit(self._step, view, dt) for view in sessions.values()}
+            views = list(sessions.values())
+            pending = {
+                self._pool.submit(self._step_group, views[k::STEP_GROUPS], self._batches[k], dt)
+                for k in range(min(STEP_GROUPS, len(views)))
+            }
             steps = list(pending)
             cpu0 = time.thread_time()
-            self._draw(sessions, now, time.perf_counter() + STEP_PERIOD_S)  # while the pool steps
+            until = time.perf_counter() + STEP_PERIOD_S
+            stepping = self._draw(sessions, now, until)  # while the pool steps
             while pending:
-                _, pending = wait(pending, timeout=1.0 / clock.min_hz)
-                if pending:
-                    self._draw(sessions, time.perf_counter(), 0.0)  # the late pages only
+                # back soon for the pages left while their group stepped, else for the late pages only
+                _, pending = wait(pending, timeout=REDRAW_S if stepping else 1.0 / clock.min_hz)
+                if pending or stepping:
+                    stepping = self._draw(sessions, time.perf_counter(), until if stepping else 0.0)
             busy = time.perf_counter() - now
             # the display's rate follows how long the pool took to step every session (drawing
             # slows that down through the GIL): a pass that drew until its end is not "busy"
@@ -756,25 +781,57 @@ class LabServer:
                 usage_at = self._summary(sessions, usage_at)
             time.sleep(max(0.0, STEP_PERIOD_S - busy))
 
-    def _step(self, view: SessionView, dt: float) -> float:
-        """One session's ticks for ``dt`` of wall time (on a pool thread); its failure never takes
-        the server down. Returns when it finished (perf_counter)."""
+    def _step_group(self, views: list[SessionView], batch: TickBatch, dt: float) -> float:
+        """The ticks of a group of sessions for ``dt`` of wall time (on a pool thread): every
+        simulation of the group in one call of the compiled core (``batch``, the group's from pass
+        to pass), each session's lock held from its ticks' preparation to their accounting. A
+        session whose lock is taken (a settings change under way) is stepped on its own after the
+        group; a diverging session is reset, the others go on; no failure takes the server down.
+        Returns when it finished (perf_counter)."""
+        held, busy = [], []
+        for view in views:
+            if view.client.client_id in self.sessions:  # else its tab closed meanwhile
+                (held if view.lock.acquire(blocking=False) else busy).append(view)
+        try:
+            plan = [(view, n) for view in held if (n := view.ticks_due(dt))]
+            failed = advance_engines([(view.engine, n) for view, n in plan], batch)
+            for view, _ in plan:
+                if view.engine in failed:
+                    view.reset_diverged(failed[view.engine])
+        except Exception:
+            traceback.print_exc()
+        finally:
+            for view in held:
+                view.lock.release()
+        for view in busy:
+            self._step(view, dt)
+        return time.perf_counter()
+
+    def _step(self, view: SessionView, dt: float) -> None:
+        """One session's ticks for ``dt`` of wall time, on their own; its failure never takes the server down."""
         if view.client.client_id in self.sessions:  # else its tab closed meanwhile
             try:
                 view.tick(dt)
             except Exception:
                 traceback.print_exc()
-        return time.perf_counter()
 
-    def _draw(self, sessions: dict, now: float, until: float) -> None:
-        """Render the due frames, most overdue first, until ``until`` (perf_counter); late ones always."""
+    def _draw(self, sessions: dict, now: float, until: float) -> bool:
+        """Render the due frames, most overdue first, until ``until`` (perf_counter); late ones
+        always. A page whose session is being stepped (its lock taken) stays due, unless late:
+        returns whether one was left so."""
+        left = False
         for cid, plots, late in self.clock.due(sessions.keys(), now):
             if time.perf_counter() > until and not late:
                 break  # the rest stay due and go first next time
             if cid not in self.sessions:
                 continue
-            self.frames_dropped += viser_race_dropped(sessions[cid], plots)
+            view = sessions[cid]
+            if view.lock.locked() and not late:
+                left = True
+                continue
+            self.frames_dropped += viser_race_dropped(view, plots)
             self.clock.drawn(cid, now, plots)
+        return left
 
     def _summary(self, sessions: dict, since: tuple[float, float, float]) -> tuple[float, float, float]:
         """Print one line: sessions by mode, the worst real-time ratio, display rate, CPU, RSS."""

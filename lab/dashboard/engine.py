@@ -29,13 +29,14 @@ from lab.control.hybrid import pressure_force_estimate
 from lab.control.torque import VELOCITY_STATE, measured_torque_nm
 from lab.dashboard.ring import Ring
 from lab.dashboard.settings import RANGES, REBUILD, Settings, checked
+from lab.errors import SimulationDiverged
 from lab.logs import write_run
 from lab.model.arm import ArmModel
 from lab.params import load_params
 from lab.sim import experiments as ex
 from lab.sim import motion_experiments as mx
 from lab.sim.mystery import draw_mystery
-from lab.sim.simulator import MEASURED_COLUMNS
+from lab.sim.simulator import MEASURED_COLUMNS, CompiledSimulation, TickBatch
 
 DISPLAY_EVERY = 5  #: one display sample every 5 ticks (100 Hz at 500 Hz)
 DISPLAY_SECONDS = 5.0  #: the plots' window [s]
@@ -84,20 +85,38 @@ class Channel:
         meta = self.setup.sidecar(self.ps)
         return {**meta, "description": f"dashboard ({self.name}): {meta['description']}"}
 
-    def advance(self, n_ticks: int) -> None:
-        """``n_ticks`` ticks (compiled, without the GIL, unless the plant has a Python effect)."""
+    def begin(self, n_ticks: int) -> tuple | None:
+        """The compiled core's job for the next ``n_ticks`` ticks (:meth:`CompiledSimulation.job`),
+        for a :class:`TickBatch` to run before :meth:`end`; None for a plant with a Python effect
+        (:meth:`end` steps it)."""
         if len(self._rows) < n_ticks:
             self._rows = np.zeros((n_ticks, len(self.names)))
             self._states = np.zeros((n_ticks, len(self.sim.x)))
+        self._n0 = self.sim.n
+        if not isinstance(self.sim, CompiledSimulation):
+            return None
+        return self.sim.job(n_ticks, self._rows, self._states)
+
+    def end(self, n_ticks: int) -> None:
+        """After :meth:`begin`'s job ran: the ticks' rows into the record and the display
+        (raises SimulationDiverged)."""
+        if isinstance(self.sim, CompiledSimulation):
+            self.sim.ran(n_ticks, self._rows, self._states)
+        else:
+            self.sim.advance(n_ticks, self._rows[:n_ticks], self._states[:n_ticks])
         rows = self._rows[:n_ticks]
-        n0 = self.sim.n
-        self.sim.advance(n_ticks, rows, self._states[:n_ticks])
         self.record.extend(rows)
-        for row in rows[(-(n0 + 1)) % DISPLAY_EVERY :: DISPLAY_EVERY]:  # the rows after which sim.n % 5 == 0
-            self.display.append(row)
-            if self.derived is not None:
+        shown = rows[(-(self._n0 + 1)) % DISPLAY_EVERY :: DISPLAY_EVERY]  # the rows after which sim.n % 5 == 0
+        self.display.extend(shown)
+        if self.derived is not None:
+            for row in shown:
                 self.derived_values.append(self.derived(row))
         self.last = rows[-1].copy()
+
+    def advance(self, n_ticks: int) -> None:
+        """``n_ticks`` ticks (compiled, without the GIL, unless the plant has a Python effect)."""
+        TickBatch().run(tuple(j for j in (self.begin(n_ticks),) if j is not None))
+        self.end(n_ticks)
 
     def display_array(self) -> np.ndarray:
         """The display rows (rows x columns): a view of the ring, not a copy."""
@@ -217,8 +236,9 @@ class Engine:
     def advance(self, n_ticks: int) -> None:
         """Step every simulation ``n_ticks`` ticks (raises SimulationDiverged); the ticks run in the
         compiled core without the GIL, so sessions advance in parallel from several threads."""
-        for ch in self.channels:
-            ch.advance(n_ticks)
+        failed = advance_engines([(self, n_ticks)], TickBatch())
+        if failed:
+            raise failed[self]
 
     # --- what the page shows ----------------------------------------------------------------
 
@@ -281,4 +301,19 @@ class Engine:
         return buf.getvalue()
 
 
-__all__ = ["Engine", "measured_torque_nm"]
+def advance_engines(plan: list[tuple[Engine, int]], batch: TickBatch) -> dict[Engine, SimulationDiverged]:
+    """Step each engine of ``plan`` its number of ticks, every channel's ticks in one call of the
+    compiled core (``batch``, kept by the caller from pass to pass: see :class:`TickBatch`); the
+    engines that diverged, with the error (their channels are all accounted for, the others go on)."""
+    todo = [(e, ch, n) for e, n in plan for ch in e.channels]
+    batch.run(tuple(job for job in (ch.begin(n) for _, ch, n in todo) if job is not None))
+    failed: dict[Engine, SimulationDiverged] = {}
+    for e, ch, n in todo:
+        try:
+            ch.end(n)
+        except SimulationDiverged as err:
+            failed.setdefault(e, err)
+    return failed
+
+
+__all__ = ["Engine", "advance_engines", "measured_torque_nm"]

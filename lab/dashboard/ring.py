@@ -27,11 +27,15 @@ class Ring:
         self.count += 1
 
     def extend(self, rows: np.ndarray) -> None:
-        """Append the rows of a (n x columns) array, oldest first."""
-        kept = rows[-self.capacity :]
-        idx = (self.count + len(rows) - len(kept) + np.arange(len(kept))) % self.capacity
-        self._buf[idx] = kept
-        self._buf[idx + self.capacity] = kept
+        """Append the rows of a (n x columns) array, oldest first (slices, no index arrays)."""
+        cap, buf = self.capacity, self._buf
+        kept = rows[-cap:]
+        i = (self.count + len(rows) - len(kept)) % cap
+        head = min(len(kept), cap - i)  # up to the ring's end, the rest from its start
+        for at, part in ((i, kept[:head]), (0, kept[head:])):
+            if len(part):
+                buf[at : at + len(part)] = part
+                buf[at + cap : at + cap + len(part)] = part
         self.count += len(rows)
 
     def __len__(self) -> int:

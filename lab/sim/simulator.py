@@ -23,6 +23,7 @@ from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
+from numba import typed
 
 from lab.control.law import ControlLaw
 from lab.control.measurement import Measurement
@@ -155,9 +156,33 @@ class Simulation:
             rows[k] = row
 
 
+class TickBatch:
+    """Runs the compiled ticks of several :class:`CompiledSimulation` jobs (:meth:`CompiledSimulation.job`)
+    in one call of the compiled core (:func:`lab.sim.tick.advance_jobs`): the GIL is released and
+    taken back once for all of them. The typed list the core reads is rebuilt only when a job is
+    not the one of the last call (about 50 us a job), so a caller that steps the same simulations
+    pass after pass pays for one dispatch."""
+
+    def __init__(self) -> None:
+        self._jobs: tuple = ()
+        self._list = None
+
+    def run(self, jobs: tuple) -> None:
+        if not jobs:
+            return
+        if len(jobs) != len(self._jobs) or any(a is not b for a, b in zip(jobs, self._jobs)):
+            self._list = typed.List(jobs)
+            self._jobs = jobs
+        tick.advance_jobs(self._list)
+
+
 class CompiledSimulation(Simulation):
     """A run of a :class:`ControlLaw` whose ticks run in the compiled core (:func:`lab.sim.tick.advance`,
-    without the GIL); :meth:`step` runs the same law from Python (the same rows)."""
+    without the GIL); :meth:`step` runs the same law from Python (the same rows).
+
+    :meth:`advance` runs ticks at once; a caller stepping many simulations together (the
+    dashboard) takes each one's :meth:`job`, runs them all in one :class:`TickBatch` and calls
+    :meth:`ran` on each."""
 
     def __init__(
         self, plant: Plant, sensors: Sensors, rate_hz: float, x0: list[float], law: ControlLaw, n_substeps: int | None = None
@@ -170,41 +195,67 @@ class CompiledSimulation(Simulation):
         self._dac = np.array([v.dac_step_ma for v in valves] + [float(v.dac_max_code) for v in valves])
         self._out = np.zeros(tick.OUT_SIZE, np.int64)
         self._bad = np.zeros(3)
+        self._ctl = np.zeros(2, np.int64)  #: the job's ticks to run and its first tick
+        self._x = np.array(self.x, dtype=float)  #: the state the compiled core steps in place
+        self._job: tuple = ()
+        self._job_key: tuple = ()
 
     def advance(self, n_ticks: int, rows: np.ndarray, states: np.ndarray) -> None:
-        plant, sensors, law, out = self.plant, self.sensors, self.law, self._out
-        x = np.array(self.x, dtype=float)
         done = 0
         while done < n_ticks:
-            sensors.refill()
-            out[:] = 0
-            out[tick.NOISE_ROW] = sensors.k
-            tick.advance(
-                n_ticks - done, self.n, self.period, self._h, self.n_substeps, x, plant.coefficients, plant.rigid_body,
+            TickBatch().run((self.job(n_ticks - done, rows[done:n_ticks], states[done:n_ticks]),))
+            done += self._account()
+
+    def job(self, n_ticks: int, rows: np.ndarray, states: np.ndarray) -> tuple:
+        """The compiled tick's arguments (:func:`lab.sim.tick.advance_jobs`) for the next ``n_ticks``
+        ticks from the state now, their rows and states into the first ``n_ticks`` of ``rows`` and
+        ``states``: the same tuple from call to call while the arrays it holds stay the same (a
+        new noise block, new buffers or a new law make a new one)."""
+        sensors, law, out = self.sensors, self.law, self._out
+        sensors.refill()
+        out[:] = 0
+        out[tick.NOISE_ROW] = sensors.k
+        self._ctl[0], self._ctl[1] = n_ticks, self.n
+        self._x[:] = self.x
+        key = (sensors.block, law.K, law.G, law.C, law.rb, law.act, rows, states)
+        if any(a is not b for a, b in zip(key, self._job_key)) or not self._job:
+            plant = self.plant
+            self._job = (
+                self._ctl, self.period, self._h, self.n_substeps, self._x, plant.coefficients, plant.rigid_body,
                 plant.effect_kinds, plant.effect_offsets, plant.effect_params_at, plant.effect_params, plant._S,
-                sensors.encoder_step_rad, sensors.block, sensors.noise, self._dac, law.K, law.G, law.C, law.rb, law.act,
-                rows[done:n_ticks], states[done:n_ticks], out, self._bad,
+                sensors.encoder_step_rad, sensors.block, bool(sensors.noise), self._dac, law.K, law.G, law.C, law.rb,
+                law.act, rows, states, out, self._bad,
             )  # fmt: skip
-            sensors.k = int(out[tick.NOISE_ROW])
-            done += int(out[tick.DONE])
-            self.n += int(out[tick.DONE])
-            self.pressure_warnings += int(out[tick.WARNINGS])
-            status = out[tick.STATUS]
-            if status in (tick.FINISHED, tick.NEED_NOISE):
-                continue
-            t = self.t
-            if status == tick.DIVERGED:
-                self.x = x.tolist()
-                self.n += 1
-                plant.check_state(self.t, self.x)  # raises, naming the time and the state
-            self.x = x.tolist()
-            what = (
-                "outer loop returned a non-finite torque"
-                if status == tick.OUTER_BAD
-                else "controller returned a non-finite current"
-            )
-            raise SimulationDiverged(f"{what} {self._bad.tolist()} at t = {t:.4f} s; state: {plant.describe(self.x)}")
-        self.x = x.tolist()
+            self._job_key = key
+        return self._job
+
+    def ran(self, n_ticks: int, rows: np.ndarray, states: np.ndarray) -> None:
+        """After a :class:`TickBatch` ran ``job(n_ticks, rows, states)``: the run's time and state
+        moved on, the ticks a used-up noise block left run too; raises SimulationDiverged."""
+        done = self._account()
+        if done < n_ticks:
+            self.advance(n_ticks - done, rows[done:n_ticks], states[done:n_ticks])
+
+    def _account(self) -> int:
+        """The outcome of the job just run: the ticks it did (the time, noise row, warnings and
+        state moved on by them); raises SimulationDiverged, naming the time and the state."""
+        out, plant = self._out, self.plant
+        self.sensors.k = int(out[tick.NOISE_ROW])
+        done = int(out[tick.DONE])
+        self.n += done
+        self.pressure_warnings += int(out[tick.WARNINGS])
+        self.x = self._x.tolist()
+        status = out[tick.STATUS]
+        if status in (tick.FINISHED, tick.NEED_NOISE):
+            return done
+        t = self.t
+        if status == tick.DIVERGED:
+            self.n += 1
+            plant.check_state(self.t, self.x)  # raises, naming the time and the state
+        what = (
+            "outer loop returned a non-finite torque" if status == tick.OUTER_BAD else "controller returned a non-finite current"
+        )
+        raise SimulationDiverged(f"{what} {self._bad.tolist()} at t = {t:.4f} s; state: {plant.describe(self.x)}")
 
 
 def start(

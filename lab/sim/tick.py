@@ -7,7 +7,9 @@ law (:func:`lab.control.law.law_currents`) computes the currents, the D/A quanti
 plant is integrated over the tick with the current held, the state is checked and the tick's
 log row (:data:`lab.sim.simulator.MEASURED_COLUMNS`, then the law's references) is written.
 It stops early when the noise block is used up or something diverged; the caller
-(:class:`lab.sim.simulator.CompiledSimulation`) draws more noise or raises.
+(:class:`lab.sim.simulator.CompiledSimulation`) draws more noise or raises. :func:`advance_jobs`
+runs the ticks of several simulations in one call, so that a thread stepping many sessions
+gives up and takes back the GIL once for all of them.
 """
 
 from __future__ import annotations
@@ -101,3 +103,16 @@ def advance(
             row[N_MEASURED + r] = ref[r]
         done += 1
     out[DONE], out[NOISE_ROW] = done, zk
+
+
+@kernel
+def advance_jobs(jobs):
+    """:func:`advance` for every job of ``jobs`` (a typed list of its arguments, ``n_ticks`` and
+    ``tick0`` in the int array ``ctl`` that opens each), one after the other."""
+    for job in jobs:
+        ctl, period, h, n_sub, x, P, RB, EK, EO, EPO, EP, S = job[:12]
+        enc_step, Z, noisy, dac, K, G, C, rbc, act, rows, states, out, bad = job[12:]
+        advance(
+            ctl[0], ctl[1], period, h, n_sub, x, P, RB, EK, EO, EPO, EP, S, enc_step, Z, noisy, dac, K, G, C, rbc, act,
+            rows, states, out, bad,
+        )  # fmt: skip
