@@ -169,7 +169,7 @@ class Bundle:
         errors: list = [None] * len(self.runs)
         sse: list = [None] * len(self.runs)
         if p0 is None:  # each model starts its windows from its own start values
-            p0 = [c.start_values(**d)[c.starts] if d else c.p_anchor[c.starts] for c, d in zip(self.chambers, inputs)]
+            p0 = [c.start_values(**d, rows=c.starts) if d else c.p_anchor[c.starts] for c, d in zip(self.chambers, inputs)]
         for batch, idx in self.batches:
             e, s = batch.errors([inputs[n] for n in idx], [p0[n] for n in idx], keep)
             for k, n in enumerate(idx):

@@ -107,6 +107,10 @@ class ChamberLevel:
         self.i = run.i
         self.ps_meas = None if run.ps is None else savgol(run.ps, POINT_WINDOW_S, dt)
         self.kernel = anchor_kernel(dt)
+        self.p_est_mid = self._mid(self.p_est)
+        #: the valve surfaces at the smoothed pressures mid-row, nominal supply (every model's
+        #: integral of its rate but a supply's)
+        self.ports_mid = self.valves.ports(self.p_est_mid[:, :3], self.p_est_mid[:, 3:], self.ps_nom, *self.band)
         self.trend = self.model_integral()  #: the nominal model's integral of its rate [Pa]
         #: transducer noise of each chamber [Pa], from the pressure less the model's kinks
         self.sigma = noise_std(self.p - self.trend)
@@ -143,21 +147,28 @@ class ChamberLevel:
         """(n, 6) the running integral of a model's rate along the measured pressures [Pa]."""
         i_v = self.i if i_v is None else i_v
         if ps is None:
-            ps_arg, band = self.ps_nom, self.band
+            ps_arg, band, ports = self.ps_nom, self.band, self.ports_mid
         else:
             mid = self._mid(np.asarray(ps, dtype=float))[:, None]
-            ps_arg, band = mid, plant_band(self.p_atm, mid)
-        rates = self.rate(self._mid(self.p_est), i_v, ps_arg, self.v_mid, self.dv_mid, u_extra, band)
+            ps_arg, band, ports = mid, plant_band(self.p_atm, mid), None
+        rates = self.rate(self.p_est_mid, i_v, ps_arg, self.v_mid, self.dv_mid, u_extra, band, ports)
         return np.vstack([np.zeros((1, 6)), np.cumsum(rates[:-1] * self.dt, axis=0)])
 
-    def start_values(self, i_v=None, ps=None, u_extra=None, trend: np.ndarray | None = None) -> np.ndarray:
+    def start_values(self, i_v=None, ps=None, u_extra=None, rows: np.ndarray | None = None) -> np.ndarray:
         """(n, 6) start value of a window at every sample under a model (default: the nominal):
         the line through the previous samples of the pressure *less the model's integral of its
         rate*, extrapolated, plus that integral. Each model takes out its own kinks, so that
-        a model with a lag is not started from a value bent by the lag it explains."""
-        if trend is None:
-            trend = self.model_integral(i_v, ps, u_extra)
-        return apply_kernel(self.p - trend, self.kernel, self.p_est - trend) + trend
+        a model with a lag is not started from a value bent by the lag it explains. ``rows``:
+        only at these samples (len(rows), 6), each with its whole support inside the run (the
+        window starts)."""
+        trend = self.model_integral(i_v, ps, u_extra)
+        if rows is None:
+            return apply_kernel(self.p - trend, self.kernel, self.p_est - trend) + trend
+        x = self.p - trend
+        acc = np.zeros((len(rows), 6))
+        for m, w in zip(*self.kernel):  # as apply_kernel sums, at the rows only
+            acc += w * x[rows + m]
+        return acc + trend[rows]
 
     @property
     def anchor_gain(self) -> float:
@@ -165,10 +176,13 @@ class ChamberLevel:
         return float(np.dot(self.kernel[1], self.kernel[1]))
 
     # ------------------------------------------------------------------ the model
-    def rate(self, p, i_v, ps, v, dv, u_extra=None, band=None):
-        """dP/dt of (6)-(7) for the six chambers [Pa/s]; ``u_extra`` adds to the valve flows [W]."""
+    def rate(self, p, i_v, ps, v, dv, u_extra=None, band=None, ports=None):
+        """dP/dt of (6)-(7) for the six chambers [Pa/s]; ``u_extra`` adds to the valve flows [W];
+        ``ports``: the valves' :meth:`ValveSet.ports` at ``p``, ``ps`` and ``band`` when known."""
         lo, hi = band if band is not None else self.band
-        ua, ub = self.valves.flows(i_v, p[..., :3], p[..., 3:], ps, lo, hi)
+        if ports is None:
+            ports = self.valves.ports(p[..., :3], p[..., 3:], ps, lo, hi)
+        ua, ub = self.valves.combine(i_v, ports)
         u = np.concatenate([ua, ub], axis=-1)
         if u_extra is not None:
             u = u + u_extra

@@ -70,16 +70,32 @@ class ValveSet:
     def flows(self, i_ma, pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa) -> tuple[np.ndarray, np.ndarray]:
         """(u_a, u_b) [W] of the three valves; the last axis is the joint. ``ps_pa``, ``p_lo_pa``
         and ``p_hi_pa`` broadcast against it (pass ``ps[..., None]`` for one supply per row)."""
+        return self.combine(i_ma, self.ports(pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa))
+
+    def ports(self, pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa) -> tuple:
+        """What :meth:`flows` takes from the pressures alone: (ps / ps0, and the fill and exhaust
+        surfaces of A and of B at the clamped pressures), for :meth:`combine` with any current."""
         pa = np.clip(pa_pa, p_lo_pa, p_hi_pa)
         pb = np.clip(pb_pa, p_lo_pa, p_hi_pa)
         r = np.asarray(ps_pa, dtype=float) / self.ps0
+        return (
+            r,
+            self._poly(self.fill_a, pa / r),
+            self._poly(self.exh_a, pa),
+            self._poly(self.exh_b, pb),
+            self._poly(self.fill_b, pb / r),
+        )
+
+    def combine(self, i_ma, ports: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """(u_a, u_b) [W] of the currents ``i_ma`` on the :meth:`ports` of some pressures."""
+        r, fill_a, exh_a, exh_b, fill_b = ports
         s = np.minimum(np.abs(i_ma) / self.i_max, 1.0)
         h = ((1.0 + self.gamma) - self.gamma * s) * s
         pos = i_ma > 0.0
         neg = i_ma < 0.0
         hr = h * r
-        ua = np.where(pos, hr * self._poly(self.fill_a, pa / r), np.where(neg, -h * self._poly(self.exh_a, pa), 0.0))
-        ub = np.where(pos, -h * self._poly(self.exh_b, pb), np.where(neg, hr * self._poly(self.fill_b, pb / r), 0.0))
+        ua = np.where(pos, hr * fill_a, np.where(neg, -h * exh_a, 0.0))
+        ub = np.where(pos, -h * exh_b, np.where(neg, hr * fill_b, 0.0))
         return ua, ub
 
     def fill_w(self, i_ma, pa_pa, pb_pa, ps_pa, p_lo_pa, p_hi_pa) -> np.ndarray:
