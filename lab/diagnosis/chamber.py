@@ -32,6 +32,7 @@ import numpy as np
 from lab import jit
 from lab.diagnosis.data import RunData, noise_std, savgol
 from lab.diagnosis.flows import ValveSet, plant_band
+from lab.model.valve import PLANT_EXTENSION
 from lab.params import RobotParams
 
 HORIZON_S = 0.5  #: prediction horizon H [s]
@@ -372,6 +373,31 @@ def window_noise_weights(e0, e1, phi, held, starts, offsets, kern, w):
                     w[starts[wi] + offsets[j], c] += a * anchor[wi, c]
 
 
+@jit.kernel
+def _row_coefficients(i_v, ps, p_atm, extension, ps0, i_max, gamma, fa, ea, fb, eb, k0, k1, k2, lo, hi):
+    """Per row of one run: the valve law's (K0, K1, K2) of the six chambers (:class:`ChamberBatch`)
+    for the currents ``i_v`` (n, 3) [mA] and the supply ``ps`` (n,) [Pa], and the band (lo, hi)
+    (n, 1) where the surfaces hold, [P_atm, P_s] widened by ``extension`` of P_s - P_atm
+    (:func:`plant_band`); ``fa, ea, fb, eb`` the surfaces' coefficients (3, 3 joints) (compiled)."""
+    for k in range(i_v.shape[0]):
+        ext = extension * (ps[k] - p_atm)
+        lo[k, 0] = p_atm - ext
+        hi[k, 0] = ps[k] + ext
+        for j in range(3):
+            i = i_v[k, j]
+            r = ps[k] / ps0[j]
+            s = min(abs(i) / i_max[j], 1.0)
+            h = ((1.0 + gamma[j]) - gamma[j] * s) * s
+            hp = h * (1.0 if i > 0.0 else 0.0)  # the fill of A and exhaust of B open
+            hn = h * (1.0 if i < 0.0 else 0.0)
+            k0[k, j] = hp * r * fa[0, j] - hn * ea[0, j]
+            k1[k, j] = hp * fa[1, j] - hn * ea[1, j]
+            k2[k, j] = hp * fa[2, j] / r - hn * ea[2, j]
+            k0[k, 3 + j] = -hp * eb[0, j] + hn * r * fb[0, j]
+            k1[k, 3 + j] = -hp * eb[1, j] + hn * fb[1, j]
+            k2[k, 3 + j] = -hp * eb[2, j] + hn * fb[2, j] / r
+
+
 class ChamberBatch:
     """The windows of several runs (one sample spacing, one stride) simulated together.
 
@@ -422,29 +448,6 @@ class ChamberBatch:
             out.append(np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else a)
         return np.concatenate(out)
 
-    def coefficients(self, lv: ChamberLevel, i_v, ps, u_extra):
-        """Per-row (K0 + u_extra, K1, K2, lo, hi) of one run (module docstring)."""
-        vs = lv.valves
-        i_v = lv.i if i_v is None else i_v
-        if ps is None:
-            ps_col = np.full((lv.n, 1), lv.ps_nom)
-        else:
-            ps_col = np.asarray(ps, dtype=float)[:, None]
-        lo, hi = plant_band(lv.p_atm, ps_col)
-        r = ps_col / vs.ps0
-        s = np.minimum(np.abs(i_v) / vs.i_max, 1.0)
-        h = ((1.0 + vs.gamma) - vs.gamma * s) * s
-        pos = (i_v > 0.0).astype(float)
-        neg = (i_v < 0.0).astype(float)
-        fa, ea, fb, eb = vs.fill_a, vs.exh_a, vs.fill_b, vs.exh_b
-        hp, hn = h * pos, h * neg
-        ka = [hp * r * fa[0] - hn * ea[0], hp * fa[1] - hn * ea[1], hp * fa[2] / r - hn * ea[2]]
-        kb = [-hp * eb[0] + hn * r * fb[0], -hp * eb[1] + hn * fb[1], -hp * eb[2] + hn * fb[2] / r]
-        k0 = np.hstack([ka[0], kb[0]])
-        if u_extra is not None:
-            k0 = k0 + u_extra
-        return k0, np.hstack([ka[1], kb[1]]), np.hstack([ka[2], kb[2]]), lo, hi
-
     def errors(self, inputs: list[dict], p0: list[np.ndarray], keep: bool = True) -> tuple[list | None, list[np.ndarray]]:
         """Each run's window errors, measured minus simulated pressures (n_w, 6, n_h) [Pa]
         (None unless ``keep``), and their sums of squares over each window (n_w, 6) [Pa^2]:
@@ -452,8 +455,20 @@ class ChamberBatch:
         run r's currents ``i_v`` (n, 3) held over each row, supply ``ps`` (n,) and extra
         flows ``u_extra`` (n, 6) [W] (each None or absent for the logged currents, the
         sidecar's constant supply and none)."""
-        parts = [self.coefficients(lv, d.get("i_v"), d.get("ps"), d.get("u_extra")) for lv, d in zip(self.levels, inputs)]
-        k0, k1, k2, lo, hi = (self._cat([p[m] for p in parts]) for m in range(5))
+        k0, k1, k2 = (np.empty((self.total, 6)) for _ in range(3))
+        lo, hi = np.empty((self.total, 1)), np.empty((self.total, 1))
+        for lv, d, off, length in zip(self.levels, inputs, self.offsets, self.lengths):
+            rows = slice(off, off + lv.n)
+            i_v, ps, u_extra = d.get("i_v"), d.get("ps"), d.get("u_extra")
+            ps = np.full(lv.n, lv.ps_nom) if ps is None else np.asarray(ps, dtype=float)
+            vs = lv.valves
+            i_v = np.ascontiguousarray(lv.i if i_v is None else i_v, dtype=float)
+            surfaces = (vs.ps0, vs.i_max, vs.gamma, vs.fill_a, vs.exh_a, vs.fill_b, vs.exh_b)
+            _row_coefficients(i_v, ps, lv.p_atm, PLANT_EXTENSION, *surfaces, k0[rows], k1[rows], k2[rows], lo[rows], hi[rows])
+            if u_extra is not None:
+                k0[rows] += u_extra
+            for x in (k0, k1, k2, lo, hi):  # padded with the run's last row, as _cat pads
+                x[off + lv.n : off + length] = x[off + lv.n - 1]
         six = (self.total, 6)
         rows = [np.broadcast_to(x, six) for x in (k0, k1, k2, lo, hi, self.g1, self.g2, self.w1, self.w2)]
         p = np.zeros((len(self.starts), 6))  # windows straddling two runs: from zero, dropped
