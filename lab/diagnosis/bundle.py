@@ -81,7 +81,8 @@ class Bundle:
         # sensitivity of the windows to their start value, the noise correction of each window
         nominal, self.paper_sse = self.chamber_run([{} for _ in runs]) if self.model.terms else (self.base_errors, self.base.sse)
         #: paper_sse: the paper's model's sums of squares, without known effects
-        shifted = self.chamber_errors([{} for _ in runs], p0=[c.p_anchor[c.starts] + SENSITIVITY_PA for c in self.chambers])
+        starts = [c.p_anchor[c.starts] + SENSITIVITY_PA for c in self.chambers]
+        shifted = self.chamber_run([{} for _ in runs], starts, scratch=True)[0]
         self.phi = [(e - e1) / SENSITIVITY_PA for e, e1 in zip(nominal, shifted)]
         self.correction = []  #: (n_w, 6) expected noise of the window errors beyond the reference's
         self.floor = []  #: (n_w, 6) expected noise sum of squares of each window
@@ -162,16 +163,17 @@ class Bundle:
         )
 
     # ------------------------------------------------------------------ simulation
-    def chamber_run(self, inputs: list[dict], p0: list[np.ndarray] | None = None, keep: bool = True):
+    def chamber_run(self, inputs: list[dict], p0: list[np.ndarray] | None = None, keep: bool = True, scratch: bool = False):
         """(every run's window errors (n_w, 6, n_h), None unless ``keep``; their sums of squares
         per window (n_w, 6)) for the per-run simulator inputs (``i_v``, ``ps``, ``u_extra``;
-        see :meth:`ChamberBatch.errors`), all runs simulated together."""
+        see :meth:`ChamberBatch.errors`), all runs simulated together. ``scratch``: the errors
+        in reused buffers, valid until the next scratch call (for errors used at once)."""
         errors: list = [None] * len(self.runs)
         sse: list = [None] * len(self.runs)
         if p0 is None:  # each model starts its windows from its own start values
             p0 = [c.start_values(**d, rows=c.starts) if d else c.p_anchor[c.starts] for c, d in zip(self.chambers, inputs)]
         for batch, idx in self.batches:
-            e, s = batch.errors([inputs[n] for n in idx], [p0[n] for n in idx], keep)
+            e, s = batch.errors([inputs[n] for n in idx], [p0[n] for n in idx], keep, scratch)
             for k, n in enumerate(idx):
                 errors[n], sse[n] = (e[k] if keep else None), s[k]
         return (errors if keep else None), sse
@@ -187,14 +189,14 @@ class Bundle:
     def chamber_result(self, inputs: list[dict], run: tuple | None = None) -> ChamberResult:
         """The sums of squares, end errors and test weights of one model's windows (``run``:
         its :meth:`chamber_run` when already simulated)."""
-        errors, sse = run or self.chamber_run(inputs)
+        errors, sse = run or self.chamber_run(inputs, scratch=True)
         weights = []
         for c, e0, e1, phi in zip(self.chambers, self.base_errors, errors, self.phi):
             w = np.zeros((c.n, 6))  # each sample's own noise, and the start estimates' through the windows
             offsets, kern = c.kernel
             window_noise_weights(e0, e1, phi, c.held, c.starts, offsets, kern, w)
             weights.append(w)
-        return ChamberResult(sse, [e[:, :, -1] for e in errors], weights)
+        return ChamberResult(sse, [e[:, :, -1].copy() for e in errors], weights)  # copies: the errors may be scratch
 
     # ------------------------------------------------------------------ metric
     @property

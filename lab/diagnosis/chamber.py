@@ -439,6 +439,7 @@ class ChamberBatch:
         self.w1 = self._cat([-k * lv.dv / lv.v for lv in levels])
         self.w2 = self._cat([-k * lv.dv_mid / lv.v_mid for lv in levels])
         self.p_meas = self._cat([lv.p for lv in levels])  #: the measured pressures [Pa]
+        self._scratch: np.ndarray | None = None  # the reusable window errors (errors(scratch=True))
 
     def _cat(self, arrays: list[np.ndarray]) -> np.ndarray:
         """Concatenate per-run (n, ...) arrays, each padded with its last row."""
@@ -448,9 +449,14 @@ class ChamberBatch:
             out.append(np.concatenate([a, np.repeat(a[-1:], pad, axis=0)]) if pad else a)
         return np.concatenate(out)
 
-    def errors(self, inputs: list[dict], p0: list[np.ndarray], keep: bool = True) -> tuple[list | None, list[np.ndarray]]:
+    def errors(
+        self, inputs: list[dict], p0: list[np.ndarray], keep: bool = True, scratch: bool = False
+    ) -> tuple[list | None, list[np.ndarray]]:
         """Each run's window errors, measured minus simulated pressures (n_w, 6, n_h) [Pa]
-        (None unless ``keep``), and their sums of squares over each window (n_w, 6) [Pa^2]:
+        (None unless ``keep``; with ``scratch``, in the batch's one reusable buffer, which the
+        next scratch call overwrites: a fresh 26 MB a model costs more than the simulation
+        when the kernel has to find huge pages for it), and their sums of squares over each
+        window (n_w, 6) [Pa^2]:
         the windows simulated from the start values ``p0[r]`` (n_w, 6) with ``inputs[r]``,
         run r's currents ``i_v`` (n, 3) held over each row, supply ``ps`` (n,) and extra
         flows ``u_extra`` (n, 6) [W] (each None or absent for the logged currents, the
@@ -474,7 +480,12 @@ class ChamberBatch:
         p = np.zeros((len(self.starts), 6))  # windows straddling two runs: from zero, dropped
         for sel, start in zip(self.select, p0):
             p[sel] = start
-        out = np.empty((len(self.starts) if keep else 0, 6, self.n_h))
+        if keep and scratch:
+            if self._scratch is None:
+                self._scratch = np.empty((len(self.starts), 6, self.n_h))
+            out = self._scratch
+        else:
+            out = np.empty((len(self.starts) if keep else 0, 6, self.n_h))
         sse = np.empty((len(self.starts), 6))
         _midpoint_windows(*rows, p, self.stride, self.dt, self.p_meas, out, sse)
         return ([out[sel] for sel in self.select] if keep else None), [sse[sel] for sel in self.select]  # views

@@ -32,7 +32,7 @@ from lab.sim.mystery import smallest
 def _chamber_z(bundle: Bundle, model: Model) -> dict[int, tuple[float, float]]:
     """Per joint index: (expected z, <d,d> / noise power) of ``model`` against the base model."""
     inputs = [model.chamber_inputs(bundle, n) for n in range(len(bundle.runs))]
-    run = bundle.chamber_run(inputs)
+    run = bundle.chamber_run(inputs, scratch=True)
     result = bundle.chamber_result(inputs, run)
     held = [e0[c.held] - e1[c.held] for c, e0, e1 in zip(bundle.chambers, bundle.base_errors, run[0])]
     out = {}
