@@ -26,10 +26,12 @@ import pytest
 from page_client import PageClient  # tests/ is on sys.path (pytest's rootdir-relative import)
 
 from lab.dashboard.app import MODE_LABELS, LabServer
-from lab.dashboard.engine import Engine
+from lab.dashboard.engine import Engine, advance_engines
 from lab.dashboard.settings import PRESETS, RANGES, REBUILD, Settings, checked
 from lab.errors import SimulationDiverged
 from lab.logs import read_run
+from lab.sim.sensors import Sensors
+from lab.sim.simulator import TickBatch
 
 VALIDATE_LOG = Path(__file__).resolve().parents[1].parent / "shared" / "tools" / "validate_log.py"
 #: computed torque with ω = 1e4 rad/s (25x the slider's top) drives a chamber past its supply in < 1 s
@@ -157,6 +159,31 @@ def test_a_huge_gain_diverges():
     e = Engine(DIVERGING)
     with pytest.raises(SimulationDiverged, match="diverged"):
         e.advance(1000)  # 2 s; it goes at about 0.7 s
+
+
+def test_engines_stepped_together_equal_each_stepped_alone_and_a_divergence_stays_its_own():
+    """advance_engines (a loop pass's group): one compiled call for several sessions' simulations,
+    each its own number of ticks; records, display rows and force estimates equal each engine
+    stepped alone, bit for bit, past the end of a noise block; a diverging engine is returned
+    with its error and the others go on."""
+    modes = ("torque_sine", "trajectory", "hybrid_force")
+    together, alone = ([Engine(Settings(mode=m)) for m in modes] for _ in range(2))
+    bad = Engine(DIVERGING)
+    batch, diverged = TickBatch(), []
+    for _ in range(220):
+        plan = [(e, 20 + 7 * k) for k, e in enumerate(together)] + ([(bad, 25)] if not diverged else [])
+        failed = advance_engines(plan, batch)
+        diverged += [(e, bad.t) for e in failed]
+        for (_, n), e in zip(plan, alone):
+            e.advance(n)
+    assert len(diverged) == 1 and diverged[0][0] is bad and 0.3 < diverged[0][1] < 1.5, diverged
+    assert together[0].channels[0].sim.n > Sensors.BLOCK  # a new noise block was drawn on the way
+    for a, b in zip(together, alone):
+        for ca, cb in zip(a.channels, b.channels, strict=True):
+            assert ca.sim.n == cb.sim.n and ca.sim.x == cb.sim.x
+            for ring in ("record", "display", "derived_values"):
+                np.testing.assert_array_equal(getattr(ca, ring).view(), getattr(cb, ring).view(), err_msg=ring)
+    assert len(together[2].channels[0].derived_values) == together[2].channels[0].display.capacity
 
 
 def test_the_twin_torque_channels_share_the_reference():

@@ -24,6 +24,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from lab.control.hybrid import pressure_force_estimate
 from lab.control.torque import VELOCITY_STATE, measured_torque_nm
@@ -47,7 +48,16 @@ ERROR_WINDOW_S = 2.0  #: running RMS / peak errors over this window [s]
 TABLE_SLIP_M_S = 0.02
 ENDLESS_LAPS = 1e6
 #: the encoder angles and the chamber pressures in a logged row (MEASURED_COLUMNS)
-Q, PA, PB = (slice(MEASURED_COLUMNS.index(f"{n}1"), MEASURED_COLUMNS.index(f"{n}1") + 3) for n in ("q", "pa", "pb"))
+Q_AT, PA_AT, PB_AT = (MEASURED_COLUMNS.index(f"{n}1") for n in ("q", "pa", "pb"))
+
+
+@njit(cache=True)  # not lab.jit.kernel: microseconds of work that keep the GIL (handing it back costs a switch interval)
+def pressure_forces(rb, ra, velocity, rows, est):
+    """Each logged row's pressure-based tip force [N] into ``est`` (rows x 3; ``velocity``: the
+    encoders' backward difference state, carried from row to row)."""
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        pressure_force_estimate(rb, ra, velocity, r[0], r[Q_AT : Q_AT + 3], r[PA_AT : PA_AT + 3], r[PB_AT : PB_AT + 3], est[k])
 
 
 class Channel:
@@ -62,7 +72,7 @@ class Channel:
         self.display = Ring(int(DISPLAY_SECONDS * rate / DISPLAY_EVERY), len(self.names))  #: the plots' rows
         self.record = Ring(int(RECORD_SECONDS * rate), len(self.names))
         self.last: np.ndarray | None = None
-        #: ``derived(row) -> float`` adds one value per display row (the hybrid's force estimate)
+        #: ``derived(rows) -> values`` adds one value per display row (the hybrid's force estimate)
         self.derived = None
         self.derived_values = Ring(self.display.capacity, 1)
         self.last_estimate: np.ndarray | None = None
@@ -108,9 +118,8 @@ class Channel:
         self.record.extend(rows)
         shown = rows[(-(self._n0 + 1)) % DISPLAY_EVERY :: DISPLAY_EVERY]  # the rows after which sim.n % 5 == 0
         self.display.extend(shown)
-        if self.derived is not None:
-            for row in shown:
-                self.derived_values.append(self.derived(row))
+        if self.derived is not None and len(shown):
+            self.derived_values.extend(self.derived(shown)[:, None])
         self.last = rows[-1].copy()
 
     def advance(self, n_ticks: int) -> None:
@@ -198,12 +207,12 @@ class Engine:
             rb, ra = self.arm.coefficients, np.array([c.pulley_radius_m * c.area_m2 for c in self.params.cylinders])
             velocity = np.zeros(VELOCITY_STATE)  # the display's own, from the displayed encoder angles
 
-            def derived(row):
-                """The pressure-based tip force on the table [N] (§5.6) from one logged row (compiled)."""
-                est = np.zeros(3)
-                pressure_force_estimate(rb, ra, velocity, row[0], row[Q], row[PA], row[PB], est)
-                ch.last_estimate = est
-                return float(est[2])
+            def derived(rows):
+                """The pressure-based tip force on the table [N] (§5.6) from each of these logged rows (compiled)."""
+                est = np.zeros((len(rows), 3))
+                pressure_forces(rb, ra, velocity, rows, est)
+                ch.last_estimate = est[-1]
+                return est[:, 2]
 
             ch.derived = derived
 

@@ -25,7 +25,7 @@ from viser.extras import ViserUrdf
 
 MAX_HZ = 24.0  #: the scene's frame rate when there is room [Hz]
 MIN_HZ = 2.0  #: the lowest it goes under load (the status line still changes every 0.5 s) [Hz]
-PLOT_HZ = 12.0  #: plots are redrawn at most this often [Hz]
+PLOT_HZ = 15.0  #: plots are redrawn at most this often [Hz]
 PLOT_POINTS = 250  #: at most this many points a plotted series carries (every 2nd display row of the 5 s window)
 BUSY_HIGH, BUSY_LOW = 0.8, 0.65  #: the loop's busy fraction above which the rate drops, below which it climbs
 LAG_S = 0.1  #: a loop pass that works longer than this lowers the rate at once (the simulations step in lumps)
