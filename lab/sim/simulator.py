@@ -158,7 +158,7 @@ class Simulation:
 
 class TickBatch:
     """Runs the compiled ticks of several :class:`CompiledSimulation` jobs (:meth:`CompiledSimulation.job`)
-    in one call of the compiled core (:func:`lab.sim.tick.advance_jobs`): the GIL is released and
+    in one call of the compiled core (:func:`lab.sim.tick.advance`): the GIL is released and
     taken back once for all of them. The typed list the core reads is rebuilt only when a job is
     not the one of the last call (about 50 us a job), so a caller that steps the same simulations
     pass after pass pays for one dispatch."""
@@ -173,7 +173,7 @@ class TickBatch:
         if len(jobs) != len(self._jobs) or any(a is not b for a, b in zip(jobs, self._jobs)):
             self._list = typed.List(jobs)
             self._jobs = jobs
-        tick.advance_jobs(self._list)
+        tick.advance(self._list)
 
 
 class CompiledSimulation(Simulation):
@@ -207,7 +207,7 @@ class CompiledSimulation(Simulation):
             done += self._account()
 
     def job(self, n_ticks: int, rows: np.ndarray, states: np.ndarray) -> tuple:
-        """The compiled tick's arguments (:func:`lab.sim.tick.advance_jobs`) for the next ``n_ticks``
+        """The compiled tick's arguments (:func:`lab.sim.tick.advance`) for the next ``n_ticks``
         ticks from the state now, their rows and states into the first ``n_ticks`` of ``rows`` and
         ``states``: the same tuple from call to call while the arrays it holds stay the same (a
         new noise block, new buffers or a new law make a new one)."""
