@@ -630,7 +630,7 @@ def warm_core() -> float:
     """Run a few ticks of a throwaway session so the compiled tick is compiled (or read from its
     cache) before the first tab waits for it; the seconds it took."""
     t0 = time.perf_counter()
-    Engine(Settings(mode="hybrid_force")).advance(2)
+    Engine(Settings(mode="hybrid_force")).advance(DISPLAY_EVERY)  # a display row too (its force estimate)
     return time.perf_counter() - t0
 
 

@@ -210,7 +210,7 @@ class Engine:
             def derived(rows):
                 """The pressure-based tip force on the table [N] (§5.6) from each of these logged rows (compiled)."""
                 est = np.zeros((len(rows), 3))
-                pressure_forces(rb, ra, velocity, rows, est)
+                pressure_forces(rb, ra, velocity, np.ascontiguousarray(rows), est)  # one compiled signature
                 ch.last_estimate = est[-1]
                 return est[:, 2]
 
@@ -245,7 +245,8 @@ class Engine:
     def advance(self, n_ticks: int) -> None:
         """Step every simulation ``n_ticks`` ticks (raises SimulationDiverged); the ticks run in the
         compiled core without the GIL, so sessions advance in parallel from several threads."""
-        failed = advance_engines([(self, n_ticks)], TickBatch())
+        batch = self.__dict__.setdefault("_batch", TickBatch())  # its compiled call's job list, kept from call to call
+        failed = advance_engines([(self, n_ticks)], batch)
         if failed:
             raise failed[self]
 
