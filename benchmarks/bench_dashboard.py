@@ -18,8 +18,10 @@ Per N it measures, over ``--seconds`` after all sessions run and a ``--warmup``:
   divergence) restarts the display and is accounted for. Reported: min and median over the
   sessions, the worst 5 s window of any session, the same ratio over the sampling intervals
   in which the rest of the machine was quiet, the plot updates per second a page receives
-  (the server aims at 30 Hz) and how often an update came more than 0.1 s of simulated time
-  after the previous one (the server skips ahead when a loop pass exceeds 0.1 s);
+  (the server draws them at most ``render.PLOT_HZ``, 15 Hz) and how often an update came more
+  than 0.1 s of simulated time after the previous one;
+- the slider -> plot latency: every PROBE_EVERY_S each torque-sine and hybrid-force session
+  moves a slider (amplitude, force) and times the first plot update whose new rows show it;
 - the server process's CPU (``/proc/PID/stat``, % of one core: 200 % is both cores of a
   2-core machine), per thread where ``py-spy dump`` can name the threads (``lab-sim``: the
   stepping + rendering loop; "viser loop": viser's event loop, serialisation and sends),
@@ -41,10 +43,12 @@ shared machine their load shows in the "other" column and makes the figures pess
     python benchmarks/bench_dashboard.py --soak 600 [--soak-sessions 10]  # the 10-minute soak
     python benchmarks/bench_dashboard.py --sessions 10 --profile      # where the time goes
     python benchmarks/bench_dashboard.py --quick                      # smoke test: N=2, 10 s
+    python benchmarks/bench_dashboard.py --sessions 30 --mix torque,trajectory,hybrid --seconds 60
 
-Goal (issue "Dashboard"): 10 sessions in real time on a 2-core machine, no memory growth
-over a 10-minute soak. The clients share the machine with the server (a real classroom's
-browsers would not); their CPU is reported so that it can be discounted.
+Goals (issue 10, the last command): 30 sessions (10 of each mode) on a 2-core machine, every
+one >= 0.98x real time, plots >= 10 Hz, slider -> plot latency <= 200 ms, RSS <= 1.5 GB; no
+memory growth over the 10-minute soak. The clients share the machine with the server (a real
+classroom's browsers would not); their CPU is reported so that it can be discounted.
 """
 
 from __future__ import annotations
