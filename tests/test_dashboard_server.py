@@ -164,19 +164,26 @@ def test_a_huge_gain_diverges():
 def test_engines_stepped_together_equal_each_stepped_alone_and_a_divergence_stays_its_own():
     """advance_engines (a loop pass's group): one compiled call for several sessions' simulations,
     each its own number of ticks; records, display rows and force estimates equal each engine
-    stepped alone, bit for bit, past the end of a noise block; a diverging engine is returned
-    with its error and the others go on."""
+    stepped alone, bit for bit, past the end of a noise block; a diverging engine, or one that
+    fails otherwise, is returned with its error and the others go on."""
     modes = ("torque_sine", "trajectory", "hybrid_force")
     together, alone = ([Engine(Settings(mode=m)) for m in modes] for _ in range(2))
-    bad = Engine(DIVERGING)
+    bad, broken = Engine(DIVERGING), Engine()
+
+    def boom(n_ticks):
+        raise RuntimeError("a bug in one session")
+
+    broken.channels[1].begin = boom
     batch, diverged = TickBatch(), []
-    for _ in range(220):
+    for pass_ in range(220):
         plan = [(e, 20 + 7 * k) for k, e in enumerate(together)] + ([(bad, 25)] if not diverged else [])
-        failed = advance_engines(plan, batch)
-        diverged += [(e, bad.t) for e in failed]
+        failed = advance_engines(plan + [(broken, 20)] * (pass_ == 0), batch)
+        assert isinstance(failed.pop(broken, None), RuntimeError) == (pass_ == 0)
+        diverged += [(e, bad.t, err) for e, err in failed.items()]
         for (_, n), e in zip(plan, alone):
             e.advance(n)
     assert len(diverged) == 1 and diverged[0][0] is bad and 0.3 < diverged[0][1] < 1.5, diverged
+    assert isinstance(diverged[0][2], SimulationDiverged)
     assert together[0].channels[0].sim.n > Sensors.BLOCK  # a new noise block was drawn on the way
     for a, b in zip(together, alone):
         for ca, cb in zip(a.channels, b.channels, strict=True):

@@ -786,7 +786,8 @@ class LabServer:
         simulation of the group in one call of the compiled core (``batch``, the group's from pass
         to pass), each session's lock held from its ticks' preparation to their accounting. A
         session whose lock is taken (a settings change under way) is stepped on its own after the
-        group; a diverging session is reset, the others go on; no failure takes the server down.
+        group; a diverging session is reset, another session's failure is printed, the others go
+        on; no failure takes the server down.
         Returns when it finished (perf_counter)."""
         held, busy = [], []
         for view in views:
@@ -796,8 +797,11 @@ class LabServer:
             plan = [(view, n) for view in held if (n := view.ticks_due(dt))]
             failed = advance_engines([(view.engine, n) for view, n in plan], batch)
             for view, _ in plan:
-                if view.engine in failed:
-                    view.reset_diverged(failed[view.engine])
+                err = failed.get(view.engine)
+                if isinstance(err, SimulationDiverged):
+                    view.reset_diverged(err)
+                elif err is not None:
+                    traceback.print_exception(err)
         except Exception:
             traceback.print_exc()
         finally:

@@ -30,7 +30,6 @@ from lab.control.hybrid import pressure_force_estimate
 from lab.control.torque import VELOCITY_STATE, measured_torque_nm
 from lab.dashboard.ring import Ring
 from lab.dashboard.settings import RANGES, REBUILD, Settings, checked
-from lab.errors import SimulationDiverged
 from lab.logs import write_run
 from lab.model.arm import ArmModel
 from lab.params import load_params
@@ -311,17 +310,26 @@ class Engine:
         return buf.getvalue()
 
 
-def advance_engines(plan: list[tuple[Engine, int]], batch: TickBatch) -> dict[Engine, SimulationDiverged]:
+def advance_engines(plan: list[tuple[Engine, int]], batch: TickBatch) -> dict[Engine, Exception]:
     """Step each engine of ``plan`` its number of ticks, every channel's ticks in one call of the
-    compiled core (``batch``, kept by the caller from pass to pass: see :class:`TickBatch`); the
-    engines that diverged, with the error (their channels are all accounted for, the others go on)."""
-    todo = [(e, ch, n) for e, n in plan for ch in e.channels]
-    batch.run(tuple(job for job in (ch.begin(n) for _, ch, n in todo) if job is not None))
-    failed: dict[Engine, SimulationDiverged] = {}
+    compiled core (``batch``, kept by the caller from pass to pass: see :class:`TickBatch`).
+    Returns the engines that failed, with the error (SimulationDiverged when a plant diverged):
+    their channels are all accounted for and the other engines go on."""
+    failed: dict[Engine, Exception] = {}
+    todo, jobs = [], []
+    for e, n in plan:
+        try:
+            begun = [(ch, ch.begin(n)) for ch in e.channels]
+        except Exception as err:
+            failed[e] = err
+            continue
+        todo += [(e, ch, n) for ch, _ in begun]
+        jobs += [job for _, job in begun if job is not None]
+    batch.run(tuple(jobs))
     for e, ch, n in todo:
         try:
             ch.end(n)
-        except SimulationDiverged as err:
+        except Exception as err:
             failed.setdefault(e, err)
     return failed
 
