@@ -1,4 +1,4 @@
-"""Diagnosis speed: a 14-run bundle (issue 11: <= 60 s with forward selection on).
+"""Diagnosis speed: a 14-run bundle (issue 10: <= 10 s with forward selection on).
 
 Simulates the bundle once (three torque sines, the E3 trajectory and ten valve tests, fills
 and exhausts on every joint at several currents; the plant with a 40 Hz spool unless

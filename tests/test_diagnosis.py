@@ -545,3 +545,103 @@ def test_runs_whose_time_stamps_round_to_other_window_strides_are_batched_apart(
     assert strides == [12, 13]  # the premise: one rate, two strides
     np.testing.assert_allclose(together.base_errors[1], alone.base_errors[0], rtol=0, atol=1e-6)
     assert together.gaps(together.base.sse, together.base_rigid)["total"] < 0.01
+
+
+# --------------------------------------------------------------------------- the compiled windows
+
+
+def test_compiled_window_sums_are_numpys_to_the_last_bit():
+    from lab.diagnosis.chamber import _pairwise_sum
+
+    x = np.random.default_rng(7).standard_normal(2000) ** 2 * 1e6
+    for n in (0, 1, 7, 8, 9, 120, 127, 128, 129, 250, 251, 1000, 2000):
+        assert _pairwise_sum(x, n) == np.sum(x[:n]), n
+
+
+def test_compiled_windows_follow_the_midpoint_rule_of_the_valve_law(runs):
+    """Window errors of ChamberBatch against a plain loop over the model's rate, (6)-(7) with the
+    valve law (15)-(16) of ValveSet.flows: midpoint steps, the row's current held; the sums of
+    squares are numpy's of the errors, bit for bit."""
+    b = Bundle([load_run(runs["clean"])], load_params())
+    c = b.chambers[0]
+    (errors,), (sse,) = b.batches[0][0].errors([{}], [c.p_anchor[c.starts]])
+    assert np.array_equal(sse, np.sum(errors * errors, axis=2))
+    assert np.array_equal(errors, b.base_errors[0]) and np.any(errors != 0.0)
+    k, dt = c.k, c.dt
+    lo, hi = c.band
+
+    def rate(p, r, v, dv):
+        ua, ub = c.valves.flows(c.i[r], p[:3], p[3:], c.ps_nom, lo, hi)
+        return ((k - 1.0) * np.concatenate([ua, ub]) - k * p * dv) / v
+
+    for w in (0, len(c.starts) // 2, len(c.starts) - 1):
+        p = c.p_anchor[c.starts[w]].copy()
+        for m in range(c.n_h):
+            r = c.starts[w] + m
+            half = p + 0.5 * dt * rate(p, r, c.v[r], c.dv[r])
+            p = p + dt * rate(half, r, c.v_mid[r], c.dv_mid[r])
+            np.testing.assert_allclose(errors[w, :, m], c.p[r + 1] - p, rtol=0, atol=1e-4)
+
+
+def test_compiled_noise_weights_are_numpys_sums_in_numpys_order(runs):
+    """The test weights of Bundle.chamber_result equal the numpy sums they replace, bit for bit."""
+    b = Bundle([load_run(runs["clean"])], load_params())
+    c, e0, phi = b.chambers[0], b.base_errors[0], b.phi[0]
+    e1 = b.chamber_errors([{}], p0=[c.p_anchor[c.starts] + 300.0])[0]
+    delta = np.where(c.held[:, None, None], e0 - e1, 0.0)
+    expected = np.zeros((c.n, 6))
+    for m in range(c.n_h):
+        expected[c.starts + 1 + m] += delta[:, :, m]
+    anchor = np.sum(phi * delta, axis=2)
+    for off, a in zip(*c.kernel):
+        np.add.at(expected, c.starts + off, -a * anchor)
+    from lab.diagnosis.chamber import window_noise_weights
+
+    w = np.zeros((c.n, 6))
+    window_noise_weights(e0, e1, phi, c.held, c.starts, *c.kernel, w)
+    assert np.array_equal(w, expected) and np.any(w != 0.0)
+
+
+# --------------------------------------------------------------------------- found but too small, nowhere
+
+
+def test_an_effect_detected_but_too_small_is_not_called_unexercised():
+    """A leak the held-out test passes (z 18.6) that removes nothing of the gap: 'too small to
+    matter', not 'runs too short to show' (the new user's case); a significant or weakly tested
+    one is not listed."""
+    from lab.diagnosis import core
+
+    def entry(effect, z, shrink, significant=False):
+        return {"effect": effect, "joints": [2], "z": z, "shrink": shrink, "gap_before": 5.6e-4, "significant": significant}
+
+    entries = [entry("leakage", 18.6, 0.0), entry("delay", 3.9, 0.01), entry("payload", None, 0.0)]
+    entries.append(entry("friction", 9.0, 0.9, significant=True))
+    small = core._too_small(entries, chosen=set())
+    assert [s["effect"] for s in small] == ["leakage"]
+    assert "(z 18.6)" in small[0]["reason"] and "removes 0 % of the gap (0.00056)" in small[0]["reason"]
+    joint_size = core._too_small([entry("leakage", 15.8, 0.08)], chosen=set())[0]["reason"]  # total shrink enough
+    assert "on no joint does it remove 20 % of the joint's own gap" in joint_size
+    assert core._too_small(entries, chosen={"leakage"}) == []
+    assert core._same_effect({"effect": "leakage", "reason": "runs too short"}, small)
+    assert not core._same_effect({"effect": "leakage", "joints": [1, 3], "reason": "..."}, small)
+    assert not core._same_effect({"effect": "delay", "reason": "..."}, small)
+    doc = {
+        "nominal": {"model": "m", "known": []},
+        "gap": {"total": 5.6e-4, "by_subsystem": {"valve_flow": 0.0}},
+        "validation": "held out",
+        "where": {"subsystem": None, "joints": [], "band_hz": None, "condition": None, "note": "no notable departure"},
+        "candidates": [],
+        "verdict": {"effect": "none", "effects": [], "not_exercised": [], "too_small": small},
+    }
+    lines = diag_command.summary_lines(doc)
+    assert "  where: no notable departure" in lines
+    assert any(line.startswith("  too small to matter: leakage") for line in lines)
+
+
+def test_a_gap_below_the_floor_is_not_located_unless_an_effect_was_found():
+    from lab.diagnosis import where
+
+    tiny = {"by_subsystem": {"valve_flow": 0.0, "chamber": 0.0, "rigid_body": 5.6e-4, "tip_force": None}, "by_joint": {}}
+    loc = where.locate(None, tiny, found=False)  # decided before the bundle is looked at
+    assert loc["subsystem"] is None and loc["joints"] == [] and loc["band_hz"] is None
+    assert "rigid_body's 0.00056" in loc["note"] and f"{where.MIN_GAP:g}" in loc["note"]

@@ -457,13 +457,15 @@ def run_study(cases: list[tuple], out_dir: str, operating: bool = False) -> list
         if operating:
             ov = docs[len(made) + k]["verdict"]
             missing = {e["effect"] for e in ov["not_exercised"]}
+            small = {e["effect"] for e in ov.get("too_small", [])}  # found, too small to matter
             m = {
                 **m,
                 "operating": {
                     "verdict": ov["effect"],
                     "effects": [e["effect"] for e in ov["effects"]],
                     "not_exercised": sorted(missing),
-                    "right": ov["effect"] == m["kind"] or (ov["effect"] == "none" and m["kind"] in missing),
+                    "too_small": sorted(small),
+                    "right": ov["effect"] == m["kind"] or (ov["effect"] == "none" and m["kind"] in missing | small),
                 },
             }
         by_effect = {c["effect"]: c for c in doc["candidates"]}
@@ -600,7 +602,8 @@ def test_two_effects_at_once(study):
 
 def test_operating_data_only(study):
     """From the trajectory run alone: the right effect, or none with the true effect in
-    not_exercised; none (and nothing in verdict.effects) on clean runs."""
+    not_exercised or found but too small to matter (too_small); none (and nothing in
+    verdict.effects) on clean runs."""
     o = operating_scores(study)
     assert o["cases"] == len(CASES)
     assert o["right"] >= o["cases"] - OPERATING_MISSES_ALLOWED, o

@@ -49,7 +49,7 @@ def summary_lines(result: dict) -> list[str]:
     lines.append(f"  by subsystem: {subs}")
     w = result["where"]
     if w["subsystem"] is None:
-        lines.append("  where: nowhere beyond the sensor noise")
+        lines.append(f"  where: {w.get('note', 'nowhere beyond the sensor noise')}")
     else:
         lines.append(f"  where: {w['subsystem']} on joint(s) {w['joints']}, band {w['band_hz']} Hz, {w['condition']}")
     for c in result["candidates"][:4]:
@@ -62,6 +62,8 @@ def summary_lines(result: dict) -> list[str]:
         lines.append(f"verdict: {chosen}; the gap shrinks by {100 * v['shrink']:.0f} %")
     for e in v.get("not_exercised", []):
         lines.append(f"  not exercised: {e['effect']} ({e['reason']})")
+    for e in v.get("too_small", []):
+        lines.append(f"  too small to matter: {e['effect']} on joint(s) {e['joints']} ({e['reason']})")
     return lines
 
 

@@ -25,7 +25,7 @@ from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.candidates import Candidate
 from lab.diagnosis.data import FIT_FRACTION, RunData, load_inputs
 from lab.diagnosis.model import Model, known_terms, params_json
-from lab.diagnosis.significance import MIN_SHRINK
+from lab.diagnosis.significance import MIN_JOINT_SHRINK, MIN_NOISE_FRACTION, MIN_SHRINK, Z_CRIT
 from lab.diagnosis.significance import HeldOutTest as Test
 from lab.params import RobotParams, load_params
 
@@ -229,10 +229,11 @@ def _refit(bundle: Bundle, model: Model, term, say):
     return rest.plus(new) if new.params else model
 
 
-def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | None, list[dict]]:
+def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | None, list[dict], list[dict]]:
     """Forward selection (DIAGNOSIS.md "Several effects at once"): the candidates against the
-    baseline, the index of the best significant one, and the steps: each a chosen term with
-    the model and gaps after it (every earlier term refitted with it)."""
+    baseline, the index of the best significant one, the steps: each a chosen term with the
+    model and gaps after it (every earlier term refitted with it), and the last round's
+    entries: the candidates left, scored against the model chosen (the baseline's if none)."""
     baseline = bundle.model
     entries, fitted, joints = _ranked(bundle, _fit_all(bundle, say, set()), lower_floor=True)
     gap0 = bundle.gaps(bundle.base.sse, bundle.base_rigid)  # with the floor as the ranking left it
@@ -240,6 +241,7 @@ def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | Non
     steps: list[dict] = []
     model, k, gaps = baseline, best, gap0
     round_entries, round_fitted, round_joints = entries, fitted, joints
+    final = entries
     while k is not None and len(steps) < MAX_EFFECTS:
         e = round_entries[k]
         term = round_fitted[k].term.on(round_joints[k][0])
@@ -260,9 +262,11 @@ def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | Non
         skip = {s["effect"] for s in steps}
         round_fitted = _fit_all(bundle, say, skip)
         if not round_fitted:
+            final = []
             break
         say("testing the further candidates on the held-out data")
         round_entries, round_fitted, round_joints = _ranked(bundle, round_fitted, lower_floor=False)
+        final = round_entries
         # an addition is kept while its own held-out test passes (z, and its share of the
         # joints' own gap and of the noise power): its share of the *total* gap may be small
         # when the effects already chosen leave a larger remainder elsewhere
@@ -270,7 +274,7 @@ def _select(bundle: Bundle, say) -> tuple[list[dict], list[Candidate], int | Non
             (i for i, (_, passed) in enumerate(round_joints) if passed and round_entries[i]["gap_after"] < gaps["total"]), None
         )
     bundle.set_model(baseline)
-    return entries, fitted, best, steps
+    return entries, fitted, best, steps, final
 
 
 def _verdict(steps: list[dict], gap0: float) -> dict:
@@ -292,6 +296,39 @@ def _verdict(steps: list[dict], gap0: float) -> dict:
         )
     shrink = 1.0 - steps[-1]["gaps"]["total"] / gap0 if gap0 > 0 else 0.0
     return {"effect": effects[0]["effect"], "joints": effects[0]["joints"], "shrink": shrink, "effects": effects}
+
+
+def _too_small(entries: list[dict], chosen: set[str]) -> list[dict]:
+    """Candidates scored against the model chosen (the last round of the forward selection: a
+    candidate that only mimics a chosen effect finds nothing left) whose held-out z passes
+    :data:`Z_CRIT` but that are not significant: they improve the predictions beyond the
+    noise, by too little to matter (the reason says which size they miss)."""
+    out = []
+    for e in entries:
+        z = e["z"]
+        if e["significant"] or e["effect"] in chosen or z is None or z < Z_CRIT:
+            continue
+        if e["shrink"] < MIN_SHRINK:
+            removed = f"{100 * max(e['shrink'], 0.0):.2g} % of the gap ({e['gap_before']:.2g})"
+            size = f"it removes {removed} where a verdict needs {100 * MIN_SHRINK:g} %"
+        else:
+            size = (
+                f"on no joint does it remove {100 * MIN_JOINT_SHRINK:g} % of the joint's own gap and "
+                f"{100 * MIN_NOISE_FRACTION:g} % of the noise power"
+            )
+        reason = f"fitted, {e['effect']} improves the held-out predictions (z {z:.1f}) but too little to matter: {size}"
+        out.append({"effect": e["effect"], "joints": e["joints"], "z": z, "shrink": e["shrink"], "reason": reason})
+    return out
+
+
+def _same_effect(missing: dict, small: list[dict]) -> bool:
+    """Whether a ``not_exercised`` entry speaks of an effect ``small`` found (on some of its joints)."""
+    for s in small:
+        if s["effect"] == missing["effect"]:
+            joints = missing.get("joints")
+            if not joints or not s["joints"] or set(joints) & set(s["joints"]):
+                return True
+    return False
 
 
 def _split(bundle: Bundle, n: int) -> dict:
@@ -321,14 +358,20 @@ def _nominal_entry(bundle: Bundle) -> dict:
 def _diagnose_runs(runs: list[RunData], params: RobotParams, say, baseline: Model | None = None) -> tuple[dict, dict]:
     say("baseline model: chamber windows, rigid-body torques, noise levels")
     bundle = Bundle(runs, params, progress=say, model=baseline)
-    entries, fitted, best, steps = _select(bundle, say)
+    entries, fitted, best, steps, final = _select(bundle, say)
     base = bundle.gaps(bundle.base.sse, bundle.base_rigid)
     verdict = _verdict(steps, base["total"])
     say("coverage: what the runs could show")
     skip = {t.effect for t in bundle.model.terms} | {e["effect"] for e in verdict["effects"]}
     verdict["not_exercised"], table, exercised = coverage_mod.coverage(bundle, skip)
+    # what the last round's test shows the runs could show: not "not exercised", too small to matter
+    small = _too_small(final, {e["effect"] for e in verdict["effects"]})
+    small = [t for t in small if any(_same_effect(m, [t]) for m in verdict["not_exercised"])]
+    if small:
+        verdict["too_small"] = small
+        verdict["not_exercised"] = [m for m in verdict["not_exercised"] if not _same_effect(m, small)]
     say("where: bands and operating conditions")
-    where = where_mod.locate(bundle, base)
+    where = where_mod.locate(bundle, base, found=bool(steps))
     result = {
         "format": FORMAT,
         "runs": [r.name for r in runs],

@@ -327,6 +327,17 @@ def _fmt(x) -> str:
     return html.escape(str(x))
 
 
+def _where_html(where: dict) -> str:
+    e = html.escape
+    if where["subsystem"] is None:
+        note = where.get("note", "nowhere beyond the sensor noise")
+        return f"<p>{e(note[:1].upper() + note[1:])}.</p>"
+    return (
+        f"<p>Subsystem <b>{e(str(where['subsystem']))}</b>, joint(s) {e(str(where['joints']))}, "
+        f"band {e(str(where['band_hz']))} Hz, condition: {e(str(where['condition']))}.</p>"
+    )
+
+
 def report_html(result: dict, details: dict) -> str:
     e = html.escape
     v = result["verdict"]
@@ -369,6 +380,15 @@ def report_html(result: dict, details: dict) -> str:
             + "".join(f"<li><b>{e(m['effect'])}</b>: {e(m['reason'])}</li>" for m in missing)
             + "</ul>"
         )
+    if v.get("too_small"):
+        verdict += (
+            "<p>Candidates the held-out test passes that are too small to matter (so not in the verdict):</p><ul>"
+            + "".join(
+                f"<li><b>{e(m['effect'])}</b> (joints {e(', '.join(map(str, m['joints'])) or 'all')}): {e(m['reason'])}</li>"
+                for m in v["too_small"]
+            )
+            + "</ul>"
+        )
     nominal = result["nominal"]
     known = "".join(
         f"<li>{e(k['effect'])} on joint(s) {e(', '.join(map(str, k['joints'])) or 'all')}: {_fmt(k['params'])}</li>"
@@ -402,8 +422,7 @@ img{{max-width:100%}}figcaption{{font-size:.9em;color:#444}}</style></head><body
 {"<ul>" + fitted + "</ul>" if fitted else ""}
 <h2>Verdict</h2>{verdict}
 <h2>Baseline model</h2>{baseline}
-<h2>Where</h2><p>Subsystem <b>{e(str(where["subsystem"]))}</b>, joint(s) {e(str(where["joints"]))},
-band {e(str(where["band_hz"]))} Hz, condition: {e(str(where["condition"]))}.</p>
+<h2>Where</h2>{_where_html(where)}
 <h2>Gap</h2><p>Metric: {e(gap["metric"])}. Total: <b>{_fmt(gap["total"])}</b>.</p>
 <table><tr><th>subsystem</th><th>gap</th></tr>{subs}</table>
 <table><tr><th>joint</th><th>gap</th></tr>{joints}</table>

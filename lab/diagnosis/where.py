@@ -24,6 +24,10 @@ from lab.diagnosis.bundle import CHAMBER_JOINT, Bundle
 from lab.diagnosis.chamber import RATE_WINDOW_S
 from lab.diagnosis.data import savgol
 
+#: without an effect in the verdict, a largest subsystem gap below this is not located (half a
+#: percent of the signal's spread beyond the sensor noise: where there is nothing to find)
+MIN_GAP = 0.005
+
 CONDITIONS = {
     "high_current": "high currents (|i| > 7 mA)",
     "fast_current": "fast changes of current",
@@ -113,12 +117,19 @@ def _band(series) -> list[float] | None:
     return [round(lo, 2), round(max(hi, lo), 2)]
 
 
-def locate(bundle: Bundle, nominal: dict) -> dict:
-    """The ``where`` entry of diagnosis.json."""
+def locate(bundle: Bundle, nominal: dict, found: bool = True) -> dict:
+    """The ``where`` entry of diagnosis.json; ``found``: the verdict names an effect. Without
+    one, a largest subsystem gap below :data:`MIN_GAP` is no notable departure: the entry names
+    no subsystem and says so in ``note``."""
     subs = {k: v for k, v in nominal["by_subsystem"].items() if v is not None}
+    nowhere = {"subsystem": None, "joints": [], "band_hz": None, "condition": None}
     if not subs or max(subs.values()) <= 0.0:
-        return {"subsystem": None, "joints": [], "band_hz": None, "condition": None}
+        return nowhere
     subsystem = max(subs, key=subs.get)
+    if not found and subs[subsystem] < MIN_GAP:
+        largest = f"{subsystem}'s {subs[subsystem]:.2g}"
+        note = f"no notable departure from the baseline: the largest gap, {largest}, is below {MIN_GAP:g}"
+        return {**nowhere, "note": note}
     by_joint = {int(k) - 1: v for k, v in nominal["by_joint"].items() if v is not None}
     top = max(by_joint.values()) if by_joint else 0.0
     joints = sorted(j for j, v in by_joint.items() if top > 0 and v >= 0.5 * top)
