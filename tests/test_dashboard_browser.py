@@ -599,7 +599,7 @@ def _diagnose_mystery(page, server, shots: Path | None) -> str:
         # the runs list names the new files before the student moves on: viser runs each click's
         # callback in a thread pool, so the next step's restart could otherwise be handled first
         # (not the cause of the intermittent 'none' above: it came with both recordings listed)
-        page.locator("p", has_text=f"session{k}_").wait_for(timeout=60_000)
+        page.locator("p", has_text=f"session{k + 1}_").wait_for(timeout=60_000)
         page.get_by_role("tab", name="Lab").click()
     _click(page, "Next")
     page.get_by_text(f"Step 3 of {len(les.steps)}.").wait_for()
