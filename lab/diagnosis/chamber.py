@@ -298,6 +298,8 @@ def _midpoint_windows(k0, k1, k2, lo, hi, g1, g2, w1, w2, p, stride, dt, meas, o
     window-by-window loop, in the same order (the same floats)."""
     half = 0.5 * dt
     n_w, n_h = p.shape[0], out.shape[2]
+    if n_w == 0:
+        return
     keep = out.shape[0] > 0
     lanes = -(-n_h // stride)  # windows in flight at once, at most
     lanes = -(-lanes // 8) * 8
