@@ -468,7 +468,7 @@ class ChamberBatch:
         for lv, d, off, length in zip(self.levels, inputs, self.offsets, self.lengths):
             rows = slice(off, off + lv.n)
             i_v, ps, u_extra = d.get("i_v"), d.get("ps"), d.get("u_extra")
-            ps = np.full(lv.n, lv.ps_nom) if ps is None else np.asarray(ps, dtype=float)
+            ps = np.full(lv.n, lv.ps_nom) if ps is None else np.ascontiguousarray(ps, dtype=float)  # one compiled signature
             vs = lv.valves
             i_v = np.ascontiguousarray(lv.i if i_v is None else i_v, dtype=float)
             surfaces = (vs.ps0, vs.i_max, vs.gamma, vs.fill_a, vs.exh_a, vs.fill_b, vs.exh_b)

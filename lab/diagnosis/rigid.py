@@ -50,7 +50,7 @@ def dahl_state(qd: np.ndarray, kappa: np.ndarray, dt: float) -> np.ndarray:
     kappa = np.asarray(kappa, dtype=float)
     decay = np.exp(-kappa[None, :] * np.abs(qd)[:, None] * dt)  # each row's, the speed held over it
     out = np.empty((len(qd), len(kappa)))
-    _dahl_steps(np.asarray(qd, dtype=float), decay, out)
+    _dahl_steps(np.ascontiguousarray(qd, dtype=float), decay, out)  # a column of qd: one compiled signature
     return out
 
 
