@@ -45,7 +45,13 @@ def objective(engine):
         )
         if unseen:
             said += f"; it also says what your runs could not show: {', '.join(unseen)}"
-        return False, f"{said}. Drive the valves harder (steps 4-6: a 5 Hz, 20 N·m sine on each joint), add those recordings and diagnose again."
+        small = [e["effect"] for e in verdict.get("too_small", [])]
+        if small:
+            said += f"; and what it saw but found too small to matter: {', '.join(small)}"
+        return (
+            False,
+            f"{said}. Drive the valves harder (steps 4-6: a 5 Hz, 20 N·m sine on each joint), add those recordings and diagnose again.",
+        )
     return True, f"Found it: {hidden.reveal()}; modelled, the gap shrinks by {100 * verdict['shrink']:.0f} % on held-out data."
 
 

@@ -635,6 +635,12 @@ def test_an_effect_detected_but_too_small_is_not_called_unexercised():
     }
     lines = diag_command.summary_lines(doc)
     assert "  where: no notable departure" in lines
+    from lab.dashboard.diagnose_panel import _where  # the dashboard's Diagnose tab says the same
+
+    assert _where({**doc["where"], "subsystem": "rigid_body"}) == "No notable departure"
+    assert _where({"subsystem": "chamber", "joints": [1], "band_hz": [3.0, 20.0], "condition": None}) == (
+        "chamber, joint 1, 3-20 Hz"
+    )
     assert any(line.startswith("  too small to matter: leakage") for line in lines)
 
 
@@ -643,5 +649,5 @@ def test_a_gap_below_the_floor_is_not_located_unless_an_effect_was_found():
 
     tiny = {"by_subsystem": {"valve_flow": 0.0, "chamber": 0.0, "rigid_body": 5.6e-4, "tip_force": None}, "by_joint": {}}
     loc = where.locate(None, tiny, found=False)  # decided before the bundle is looked at
-    assert loc["subsystem"] is None and loc["joints"] == [] and loc["band_hz"] is None
+    assert loc["subsystem"] == "rigid_body" and loc["joints"] == [] and loc["band_hz"] is None
     assert "rigid_body's 0.00056" in loc["note"] and f"{where.MIN_GAP:g}" in loc["note"]

@@ -82,7 +82,11 @@ def _zip_entries(data: bytes) -> int | None:
 
 
 def _where(where: dict) -> str:
-    """diagnosis.json's ``where`` as a line: "valve_flow, joint 1, 19.5-102 Hz, throughout the runs"."""
+    """diagnosis.json's ``where`` as a line: "valve_flow, joint 1, 19.5-102 Hz, throughout the runs",
+    or its note ("no notable departure ...") when the gap is too small to place."""
+    if where.get("note") or where.get("subsystem") is None:
+        note = where.get("note") or "nowhere beyond the sensor noise"
+        return note[:1].upper() + note[1:]
     joints = where.get("joints") or []
     band = where.get("band_hz")
     parts = [
@@ -358,6 +362,11 @@ class DiagnosePanel:
             + "".join(
                 f"\n\n**Your runs could not show {html.escape(str(e['effect']))}:** {html.escape(str(e.get('reason', '')))}"
                 for e in v.get("not_exercised", [])
+            )
+            + "".join(
+                f"\n\n**Too small to matter: {html.escape(str(e['effect']))}** (joints "
+                f"{', '.join(map(str, e.get('joints') or [])) or '-'}): {html.escape(str(e.get('reason', '')))}"
+                for e in v.get("too_small", [])
             )
         )
         rows = "".join(

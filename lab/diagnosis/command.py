@@ -48,7 +48,7 @@ def summary_lines(result: dict) -> list[str]:
     subs = ", ".join(f"{k} {x:.3g}" for k, x in gap["by_subsystem"].items() if x is not None)
     lines.append(f"  by subsystem: {subs}")
     w = result["where"]
-    if w["subsystem"] is None:
+    if w["subsystem"] is None or w.get("note"):
         lines.append(f"  where: {w.get('note', 'nowhere beyond the sensor noise')}")
     else:
         lines.append(f"  where: {w['subsystem']} on joint(s) {w['joints']}, band {w['band_hz']} Hz, {w['condition']}")

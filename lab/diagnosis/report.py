@@ -329,7 +329,7 @@ def _fmt(x) -> str:
 
 def _where_html(where: dict) -> str:
     e = html.escape
-    if where["subsystem"] is None:
+    if where["subsystem"] is None or where.get("note"):
         note = where.get("note", "nowhere beyond the sensor noise")
         return f"<p>{e(note[:1].upper() + note[1:])}.</p>"
     return (

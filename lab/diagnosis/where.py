@@ -120,7 +120,8 @@ def _band(series) -> list[float] | None:
 def locate(bundle: Bundle, nominal: dict, found: bool = True) -> dict:
     """The ``where`` entry of diagnosis.json; ``found``: the verdict names an effect. Without
     one, a largest subsystem gap below :data:`MIN_GAP` is no notable departure: the entry names
-    no subsystem and says so in ``note``."""
+    that subsystem (DIAGNOSIS.md's ``subsystem`` is one of the four), no joint, band or condition,
+    and says so in ``note``."""
     subs = {k: v for k, v in nominal["by_subsystem"].items() if v is not None}
     nowhere = {"subsystem": None, "joints": [], "band_hz": None, "condition": None}
     if not subs or max(subs.values()) <= 0.0:
@@ -129,7 +130,7 @@ def locate(bundle: Bundle, nominal: dict, found: bool = True) -> dict:
     if not found and subs[subsystem] < MIN_GAP:
         largest = f"{subsystem}'s {subs[subsystem]:.2g}"
         note = f"no notable departure from the baseline: the largest gap, {largest}, is below {MIN_GAP:g}"
-        return {**nowhere, "note": note}
+        return {**nowhere, "subsystem": subsystem, "note": note}
     by_joint = {int(k) - 1: v for k, v in nominal["by_joint"].items() if v is not None}
     top = max(by_joint.values()) if by_joint else 0.0
     joints = sorted(j for j, v in by_joint.items() if top > 0 and v >= 0.5 * top)
