@@ -10,24 +10,37 @@ in ``--prefix`` (default: a temporary directory), listens on --port and spreads 
 the processes with fewest open tabs (least connections; websockets proxied). Each process's
 output is echoed with its address in front; Ctrl-C (or SIGTERM) stops everything. Arguments
 after ``--`` go to every server.py (e.g. ``-- --summary-every 10``).
+
+The processes' seats are numbered apart (1-30, 31-60, ... from ``--first-seat``) and share one
+teacher's token; the launcher serves one teacher's page for all of them (:class:`ClassTeacher`:
+every seat's row, a notice or a mystery sent to every process), its link printed once.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+import urllib.parse
 import urllib.request
 from pathlib import Path
+from types import SimpleNamespace
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+sys.path.insert(0, str(REPO))
+from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher  # noqa: E402  (deploy/ is scripts, not a package)
+from lab.lessons import discover_lessons  # noqa: E402
+
 TEMPLATE = HERE / "nginx.conf.template"
 NGINX_CANDIDATES = ("nginx", "/usr/sbin/nginx")
 
@@ -111,6 +124,49 @@ class Cluster:
                 p.wait(timeout=5)
 
 
+class ClassTeacher(Teacher):
+    """One teacher's page for several processes (``backends``: their teacher ports' base URLs,
+    one token): the rows are every process's seats, a notice or mystery goes to each process."""
+
+    def __init__(self, backends: list[str], token: str, host: str, port: int, seats: int) -> None:
+        self.backends = backends
+        super().__init__(SimpleNamespace(seats=list, max_sessions=seats, lessons=discover_lessons()), host, port, token)
+
+    def _ask(self, backend: str, path: str, form: dict | None = None):
+        """A GET (or, with ``form``, a POST) to one process's teacher page; None if it does not answer."""
+        query = urllib.parse.urlencode({"token": self.token, **(form or {})})
+        try:
+            if form is None:
+                with urllib.request.urlopen(f"{backend}{path}?{query}", timeout=5.0) as r:
+                    return json.loads(r.read())
+            with urllib.request.urlopen(urllib.request.Request(f"{backend}{path}", data=query.encode()), timeout=10.0):
+                return True
+        except (OSError, ValueError):
+            return None
+
+    def seats(self) -> list[dict]:
+        rows = [row for b in self.backends for row in (self._ask(b, "/teacher/seats.json") or [])]
+        return sorted(rows, key=lambda row: row["seat"])
+
+    def _notice(self, text: str) -> int:
+        n = len(self.seats())
+        for b in self.backends:
+            self._ask(b, "/teacher/notice", {"message": text})
+        return n
+
+    def _mystery(self, seed: int) -> int:
+        n = len(self.seats())
+        for b in self.backends:
+            self._ask(b, "/teacher/mystery", {"seed": str(seed)})
+        return n
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
@@ -133,7 +189,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-nginx", action="store_true", help="only the processes (for a machine behind another's nginx)")
     ap.add_argument("--prefix", default=None, help="nginx's directory (config, logs, temp files); default: a new temp dir")
     ap.add_argument("--nginx", default=None, help="the nginx binary (default: nginx on PATH, else /usr/sbin/nginx)")
+    ap.add_argument("--first-seat", type=int, default=1, help="the first process's first seat (another machine's: e.g. 61)")
+    ap.add_argument("--teacher-port", type=int, default=0, help="port of the class's teacher page (default 0: a free port)")
     args = ap.parse_args(argv)
+    if args.first_seat < 1:
+        ap.error(f"--first-seat {args.first_seat}: must be at least 1")
     if args.processes < 0 or (args.processes == 0 and not args.remote):
         ap.error(f"--processes {args.processes}: at least 1 (or 0 with --remote)")
     if not 1 <= args.backend_port <= 65535 - max(args.processes - 1, 0):
@@ -148,18 +208,24 @@ def main(argv: list[str] | None = None) -> int:
 
     cluster = Cluster()
     signal.signal(signal.SIGTERM, _interrupt)
+    token = os.environ.get(TEACHER_TOKEN_ENV) or secrets.token_urlsafe(18)
+    teacher = None
     try:
-        local = []
+        local, teacher_ports = [], []
         for k in range(args.processes):
-            port = args.backend_port + k
+            port, teacher_ports = args.backend_port + k, [*teacher_ports, _free_port()]
             cmd = [sys.executable, "-u", str(REPO / "server.py"), "--host", args.host, "--port", str(port)]
-            cmd += ["--max-sessions", str(args.max_sessions), *extra]
+            cmd += ["--max-sessions", str(args.max_sessions), "--first-seat", str(args.first_seat + k * args.max_sessions)]
+            cmd += ["--teacher-port", str(teacher_ports[-1]), *extra]
             tag = f"{args.host}:{port}"
-            local.append((tag, cluster.start(tag, cmd, cwd=REPO)))
+            local.append((tag, cluster.start(tag, cmd, cwd=REPO, env={**os.environ, TEACHER_TOKEN_ENV: token})))
         near = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
         for tag, proc in local:
             wait_http(f"http://{near}:{tag.rsplit(':', 1)[1]}/", proc, 120.0, f"server.py on {tag}")
         upstreams = [f"{near}:{t.rsplit(':', 1)[1]}" for t, _ in local] + remotes
+        if local:
+            backends = [f"http://{near}:{p}" for p in teacher_ports]
+            teacher = ClassTeacher(backends, token, near, args.teacher_port, args.processes * args.max_sessions)
         if nginx is not None:
             prefix = Path(args.prefix) if args.prefix else Path(tempfile.mkdtemp(prefix="pneumatic-lab-nginx-"))
             (prefix / "tmp").mkdir(parents=True, exist_ok=True)
@@ -184,6 +250,9 @@ def main(argv: list[str] | None = None) -> int:
             )
         else:
             print(f"pneumatic-lab processes ready: {', '.join(upstreams)}; Ctrl-C stops them", flush=True)
+        if teacher is not None:
+            where = "localhost" if near == "127.0.0.1" else near
+            print(f"teacher's page for its {len(local)} processes (keep this link to yourself): {teacher.url(where)}", flush=True)
         while all(p.poll() is None for _, p in cluster.procs):
             time.sleep(0.5)
         gone = [f"{t} (status {p.returncode})" for t, p in cluster.procs if p.poll() is not None]
@@ -195,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"deploy/launch.py: {e}", file=sys.stderr, flush=True)
         return 1
     finally:
+        if teacher is not None:
+            teacher.stop()
         cluster.stop()
 
 

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -169,6 +170,21 @@ def test_two_pages_land_on_different_processes_isolated(tmp_path):
         counts = cluster.settled(lambda got: sorted(n for n, _ in got.values()) == [1, 1])
         assert set(counts) == set(cluster.backends), counts
         assert [n for n, _ in counts.values()] == [1, 1], counts
+        # one teacher's page for the class: both seats, numbered apart (1.., 4..), a notice reaches both
+        line = cluster.wait_line(lambda ln: ln.startswith("teacher's page for its 2 processes"), 10.0, "the teacher's link")
+        teacher_url = line.rsplit(" ", 1)[1].replace("localhost", "127.0.0.1")
+        with urllib.request.urlopen(teacher_url, timeout=20) as r:
+            assert re.findall(r"<tr><td>(\d+)</td>", r.read().decode()) == ["1", "4"]
+        token = teacher_url.split("token=")[1]
+        form = urllib.parse.urlencode({"token": token, "message": "Five minutes left"}).encode()
+        with urllib.request.urlopen(urllib.request.Request(teacher_url.split("?")[0] + "/notice", data=form), timeout=20) as r:
+            assert "notice sent to 2 seats" in r.read().decode()  # the page it comes back to says so
+        for p in pages:
+            _wait(
+                lambda p=p: any(m["props"]["title"] == "From the teacher" for m in p.messages("NotificationShowMessage")),
+                20.0,
+                "the teacher's notice on every page",
+            )
         # both pages run: their status lines advance, through the proxied websockets
         for p in pages:
             _wait(lambda p=p: len({t for _, t in p.markdown_updates() if "× real time" in t}) >= 3, 30.0, "a live status line")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import socket
 import sys
@@ -35,7 +36,7 @@ from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
 from lab.dashboard.lesson_panel import LessonPanel
 from lab.dashboard.render import LAG_S, FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
 from lab.dashboard.settings import MODE_LABELS, MODES, OUTER_LABELS, PRESETS, RANGES, REBUILD, Settings, shown
-from lab.dashboard.teacher import Teacher
+from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher
 from lab.diagnosis.model import plant_known
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
@@ -664,9 +665,15 @@ class LabServer:
     """
 
     def __init__(
-        self, host: str = "127.0.0.1", port: int = 8080, max_sessions: int = MAX_SESSIONS, teacher_port: int | None = None
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        max_sessions: int = MAX_SESSIONS,
+        teacher_port: int | None = None,
+        first_seat: int = 1,
+        teacher_token: str | None = None,
     ) -> None:
-        self.max_sessions = max_sessions
+        self.max_sessions, self.first_seat = max_sessions, first_seat  #: seats first_seat.. (several processes: disjoint)
         sweep_stale_folders()
         self.server = viser.ViserServer(host=host, port=port, label="pneumatic-lab", verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False)
@@ -684,7 +691,7 @@ class LabServer:
         self._batches = [TickBatch() for _ in range(STEP_GROUPS)]  #: each group's compiled call
         self.thread = threading.Thread(target=self._loop, name="lab-sim", daemon=True)
         self.thread.start()
-        self.teacher = Teacher(self, host, teacher_port) if teacher_port is not None else None
+        self.teacher = Teacher(self, host, teacher_port, teacher_token) if teacher_port is not None else None
         # a tab closed while the loop was drawing it: viser warns of the frame it cannot deliver,
         # once per closed tab, in the teacher's terminal; nothing is lost, so say nothing
         warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
@@ -700,7 +707,7 @@ class LabServer:
             seated = self._running and len(self.sessions) + len(self._seating) < self.max_sessions
             if seated:  # the lowest seat number free: a class's seats stay 1..max_sessions as tabs come and go
                 taken = {v.seat for v in self.sessions.values()} | set(self._seating.values())
-                seat = self._seating[cid] = min(set(range(1, self.max_sessions + 1)) - taken)
+                seat = self._seating[cid] = min(set(range(self.first_seat, self.first_seat + self.max_sessions)) - taken)
         if not seated:
             n = self.max_sessions
             client.gui.add_markdown(
@@ -894,7 +901,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--teacher-port", type=int, default=0, help="port of the teacher's page (default 0: a free port, printed with the link)"
     )
+    ap.add_argument(
+        "--first-seat", type=int, default=1, help="number of this process's first seat (deploy/launch.py: 1, 31, 61, ...)"
+    )
     args = ap.parse_args(argv)
+    token = os.environ.get(TEACHER_TOKEN_ENV) or None
+    if token is not None and not re.fullmatch(r"[A-Za-z0-9_-]{16,}", token):
+        ap.error(f"{TEACHER_TOKEN_ENV}: at least 16 letters, digits, '-' or '_'")
+    if args.first_seat < 1:
+        ap.error(f"--first-seat {args.first_seat}: must be at least 1")
     if not 1 <= args.port <= 65535:
         ap.error(f"--port {args.port}: must be 1..65535")
     if args.max_sessions < 1:
@@ -908,7 +923,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    lab = LabServer(args.host, args.port, args.max_sessions, teacher_port)
+    lab = LabServer(args.host, args.port, args.max_sessions, teacher_port, args.first_seat, token)
     lab.summary_every_s = args.summary_every
     host = {"127.0.0.1": "localhost", "0.0.0.0": network_address()}.get(args.host, args.host)
     port = lab.server.get_port()  # viser moves to the next free port when this one is taken

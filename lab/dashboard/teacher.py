@@ -24,14 +24,16 @@ from lab.sim.mystery import draw_mystery, seed_among
 
 SAMPLE_S = 2.0  #: how often each seat's simulated time is sampled for its sim/real ratio
 MAX_NOTICE_CHARS = 500
+#: the environment variable that gives a process its teacher's token (deploy/launch.py: one for all)
+TEACHER_TOKEN_ENV = "LAB_TEACHER_TOKEN"
 
 
 class Teacher:
     """Serves ``/teacher?token=...`` for a :class:`~lab.dashboard.app.LabServer`'s seats."""
 
-    def __init__(self, lab, host: str, port: int) -> None:
+    def __init__(self, lab, host: str, port: int, token: str | None = None) -> None:
         self.lab = lab
-        self.token = secrets.token_urlsafe(18)
+        self.token = token or secrets.token_urlsafe(18)  #: deploy/launch.py gives its processes one token
         self._ratio: dict[int, float | None] = {}
         self._last: dict[int, tuple[float, float]] = {}
         self._running = True
@@ -97,23 +99,33 @@ class Teacher:
 
     def broadcast(self, text: str) -> int:
         """Show ``text`` on every seat; returns how many seats got it."""
-        views = [view for _, view in self.lab.seats()]
-        for view in views:
-            view.notice(text)
-        self.sent = (f"{time.strftime('%H:%M:%S')}: notice sent to {_seats(len(views))}: \u201c{text}\u201d", "")
-        return len(views)
+        n = self._notice(text)
+        self.sent = (f"{time.strftime('%H:%M:%S')}: notice sent to {_seats(n)}: \u201c{text}\u201d", "")
+        return n
 
     def start_mystery(self, seed: int) -> int:
         """The same hidden effect in every seat's plants; returns the seats. It is the first seed from
         ``seed`` on that hides an effect lesson 5 can show (:func:`seed_among`): 0 would hide a delay."""
         effects = next((les.mystery_effects for les in self.lab.lessons if les.mystery_effects), ())
         used = seed_among(seed, effects) if effects else seed
+        n = self._mystery(used)
+        moved = "" if used == seed else f" (seed {seed} hides an effect lesson 5 cannot show, so the next that can)"
+        said = f"{time.strftime('%H:%M:%S')}: mystery seed {used} started on {_seats(n)}{moved}"
+        self.sent = (said, draw_mystery(used).reveal())
+        return n
+
+    def _notice(self, text: str) -> int:
+        """Deliver a notice to this process's seats; how many."""
         views = [view for _, view in self.lab.seats()]
         for view in views:
-            view.start_mystery(used)
-        moved = "" if used == seed else f" (seed {seed} hides an effect lesson 5 cannot show, so the next that can)"
-        said = f"{time.strftime('%H:%M:%S')}: mystery seed {used} started on {_seats(len(views))}{moved}"
-        self.sent = (said, draw_mystery(used).reveal())
+            view.notice(text)
+        return len(views)
+
+    def _mystery(self, seed: int) -> int:
+        """Start the mystery ``seed`` (already one lesson 5 can show) on this process's seats; how many."""
+        views = [view for _, view in self.lab.seats()]
+        for view in views:
+            view.start_mystery(seed)
         return len(views)
 
     def page(self) -> str:
