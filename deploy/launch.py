@@ -157,7 +157,7 @@ class ClassTeacher(Teacher):
     def _mystery(self, seed: int) -> int:
         n = len(self.seats())
         for b in self.backends:
-            self._ask(b, "/teacher/mystery", {"seed": str(seed)})
+            self._ask(b, "/teacher/mystery", {"seed": str(seed) if seed >= 0 else "end"})
         return n
 
 

@@ -112,6 +112,10 @@ def test_notice_and_mystery_reach_every_seat_only_with_the_token(teacher):
     moved = seats[0].mysteries[1]
     assert f"mystery seed {moved} started on 2 seats (seed 7 hides an effect lesson 5 cannot show" in page
     assert "<details><summary>The answer" in page and draw_mystery(moved).reveal() in page
+    assert t.lab.class_mystery == moved  # tabs that open later get it too
+    assert _post(t, "mystery", token=t.token, seed="end") == 200  # (after the redirect)
+    assert [s.mysteries[-1] for s in seats] == [-1, -1] and t.lab.class_mystery is None
+    assert "mystery plant ended on 2 seats" in _get(t.url("127.0.0.1"))[1]
 
 
 def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():

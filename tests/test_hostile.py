@@ -152,6 +152,19 @@ def test_a_teachers_mystery_sent_while_a_lesson_opens_is_not_lost(lab):
         assert not teacher.is_alive() and view.engine.settings.mystery_seed == 9
 
 
+def test_a_tab_opened_after_the_teachers_mystery_gets_it(lab):
+    """A student who reloads (or comes late) used to get the plain plant while the class hunted."""
+    lab.class_mystery = 9
+    try:
+        with session(lab) as (browser, view):
+            _wait(lambda: view.engine.settings.mystery_seed == 9, 10.0, "the class's mystery")
+            assert "The teacher started a mystery plant" in view.diagnose.mystery_text.content
+    finally:
+        lab.class_mystery = None
+    with session(lab) as (browser, view):
+        assert view.engine.settings.mystery_seed == -1
+
+
 def _bare_panel(folder: str):
     """A DiagnosePanel without a page: its files in ``folder``, refusals collected."""
     panel = dp.DiagnosePanel.__new__(dp.DiagnosePanel)

@@ -426,10 +426,17 @@ class SessionView:
         return report_html(settings, runs, self.lessons_available, self.lesson.results, diagnosis, figures)
 
     def start_mystery(self, seed: int) -> None:
-        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one)."""
+        """A hidden effect drawn from ``seed`` in this session's plants (the teacher's page starts one;
+        -1 ends it), said on the page."""
         with self.changes:  # not inside a lesson opening, which would start its run without it
             self._changed(mystery_seed=seed)
-        self.diagnose.mystery_text.content = "*The teacher started a mystery plant: record, diagnose, then reveal.*"
+        said = (
+            "The teacher started a mystery plant: record, diagnose, then reveal (Diagnose tab)."
+            if seed >= 0
+            else "The teacher ended the mystery plant: your plants are plain again."
+        )
+        self.diagnose.mystery_text.content = f"*{said}*"
+        self.client.add_notification("Mystery plant", said, color="violet", auto_close_seconds=15.0)
 
     def known_effects(self) -> list[str]:
         """What the student's baseline model already has (the bench plant as set): the diagnosis
@@ -683,6 +690,7 @@ class LabServer:
         self._seating: dict[int, int] = {}  #: client -> seat taken, its session being built
         self._left: set[int] = set()  #: of those, the ones that closed meanwhile
         self._lock = threading.Lock()
+        self.class_mystery: int | None = None  #: the teacher's mystery seed, also started on tabs that open later
         self._running = True
         self.summary_every_s = SUMMARY_EVERY_S
         self.server.on_client_connect(self._connect)
@@ -727,8 +735,11 @@ class LabServer:
                 self._left.discard(cid)
                 if view is not None and not gone:
                     self.sessions[cid] = view
+                mystery = self.class_mystery
         if view is not None and gone:
             view.diagnose.close()
+        elif view is not None and mystery is not None:  # a tab opened (or reloaded) after the teacher started it
+            view.start_mystery(mystery)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:

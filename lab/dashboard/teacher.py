@@ -121,8 +121,16 @@ class Teacher:
             view.notice(text)
         return len(views)
 
+    def stop_mystery(self) -> int:
+        """End the class's mystery on every seat (tabs opened later get the plain plant); returns the seats."""
+        n = self._mystery(-1)
+        self.sent = (f"{time.strftime('%H:%M:%S')}: mystery plant ended on {_seats(n)}", "")
+        return n
+
     def _mystery(self, seed: int) -> int:
-        """Start the mystery ``seed`` (already one lesson 5 can show) on this process's seats; how many."""
+        """Start the mystery ``seed`` (already one lesson 5 can show; -1: none) on this process's seats
+        and on its tabs that open later; how many now."""
+        self.lab.class_mystery = seed if seed >= 0 else None
         views = [view for _, view in self.lab.seats()]
         for view in views:
             view.start_mystery(seed)
@@ -146,7 +154,7 @@ class Teacher:
             said, answer = self.sent
             sent = f'<p id="sent" role="status" style="background:#e6f4e6;padding:.4em">Done, {e(said)}.</p>'
             if answer:
-                sent += f"<details><summary>The answer (for you: the seats do not show it)</summary>{e(answer)}</details>"
+                sent += f"<details><summary>The answer (for you: a seat shows it only when its student presses Reveal)</summary>{e(answer)}</details>"
         return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>pneumatic-lab: teacher</title>
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
@@ -163,6 +171,9 @@ td,th{{border:1px solid #bbb;padding:.25em .7em;text-align:left}}</style></head>
 <form method="post" action="/teacher/mystery"><input type="hidden" name="token" value="{token}">
 <input name="seed" type="number" min="0" max="2147483646" required placeholder="a seed">
 <button type="submit">Start it on all seats</button></form>
+<p>Tabs that open (or reload) later get it too, until you end it.</p>
+<form method="post" action="/teacher/mystery"><input type="hidden" name="token" value="{token}">
+<input type="hidden" name="seed" value="end"><button type="submit">End the mystery on all seats</button></form>
 <script>/* refresh the list every 5 s, unless the teacher is typing a notice or a seed or reading what was sent */
 setInterval(() => {{ if (!Array.from(document.querySelectorAll("input:not([type=hidden])")).some(i => i.value)
   && document.activeElement.tagName !== "INPUT" && !document.querySelector("details[open]"))
@@ -229,7 +240,10 @@ class _Handler(BaseHTTPRequestHandler):
                 self.teacher.broadcast(message)
         else:
             seed = form.get("seed", [""])[0].strip()
-            if not (seed.isdigit() and int(seed) < 2**31 - 1):
+            if seed == "end":
+                self.teacher.stop_mystery()
+            elif not (seed.isdigit() and int(seed) < 2**31 - 1):
                 return self._send(400, f"<p>seed {html.escape(seed)!r}: a whole number 0..2147483646.</p>")
-            self.teacher.start_mystery(int(seed))
+            else:
+                self.teacher.start_mystery(int(seed))
         self._send(303, "", headers={"Location": f"/teacher?token={token}"})
