@@ -154,7 +154,8 @@ class Teacher:
             said, answer = self.sent
             sent = f'<p id="sent" role="status" style="background:#e6f4e6;padding:.4em">Done, {e(said)}.</p>'
             if answer:
-                sent += f"<details><summary>The answer (for you: a seat shows it only when its student presses Reveal)</summary>{e(answer)}</details>"
+                why = "for you: a seat shows it only when its student presses Reveal"
+                sent += f"<details><summary>The answer ({why})</summary>{e(answer)}</details>"
         return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>pneumatic-lab: teacher</title>
 <style>body{{font-family:sans-serif;margin:2em}} table{{border-collapse:collapse}}
