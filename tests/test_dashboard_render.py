@@ -267,3 +267,34 @@ def test_the_server_prints_a_summary_line():
             client.close()
         proc.terminate()
         proc.wait(timeout=15)
+
+
+def _plot_rate_hz(plot_hz: float) -> tuple[float, float]:
+    """(plot updates a second, kB a second) one page of a server with ``plot_hz`` receives, over 4 s."""
+    from lab.dashboard.app import LabServer
+
+    lab = LabServer(port=_free_port(), max_sessions=1, plot_hz=plot_hz)
+    client = PageClient(f"ws://127.0.0.1:{lab.server.get_port()}")
+    try:
+        t_end = time.monotonic() + 60.0
+        while (uuid := client.uuid_of("GuiUplotMessage", title="Torque [N·m]: nonlinear (17) vs proportional")) is None:
+            assert time.monotonic() < t_end, "no torque plot"
+            time.sleep(0.1)
+        time.sleep(2.0)
+        t0, b0 = time.monotonic(), client.bytes
+        time.sleep(4.0)
+        with client._lock:
+            n = sum(1 for t, m in client.received if t >= t0 and m.get("uuid") == uuid and "data" in m.get("updates", {}))
+            kb = (client.bytes - b0) / 1e3
+        return n / 4.0, kb / 4.0
+    finally:
+        client.close()
+        lab.stop()
+
+
+def test_plot_hz_caps_a_pages_plots_and_its_bytes():
+    """server.py --plot-hz: a lecturer on a slow classroom network trades the plots' rate for bytes."""
+    slow_hz, slow_kb = _plot_rate_hz(3.0)
+    fast_hz, fast_kb = _plot_rate_hz(PLOT_HZ)
+    assert 1.5 <= slow_hz <= 3.0 + 0.5 and fast_hz >= 2.5 * slow_hz, (slow_hz, fast_hz)
+    assert slow_kb < 0.6 * fast_kb, (slow_kb, fast_kb)

@@ -34,7 +34,7 @@ from lab.dashboard.engine import DISPLAY_EVERY, DISPLAY_SECONDS, RECORD_SECONDS,
 from lab.dashboard.intake import guard_values
 from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
 from lab.dashboard.lesson_panel import LessonPanel
-from lab.dashboard.render import LAG_S, FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
+from lab.dashboard.render import LAG_S, PLOT_HZ, FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
 from lab.dashboard.settings import MODE_LABELS, MODES, OUTER_LABELS, PRESETS, RANGES, REBUILD, Settings, shown
 from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher
 from lab.diagnosis.model import plant_known
@@ -679,7 +679,9 @@ class LabServer:
         teacher_port: int | None = None,
         first_seat: int = 1,
         teacher_token: str | None = None,
+        plot_hz: float = PLOT_HZ,
     ) -> None:
+        self.plot_hz = plot_hz  #: plots redrawn at most this often a page [Hz] (a page's bytes scale with it)
         self.max_sessions, self.first_seat = max_sessions, first_seat  #: seats first_seat.. (several processes: disjoint)
         sweep_stale_folders()
         self.server = viser.ViserServer(host=host, port=port, label="pneumatic-lab", verbose=False)
@@ -764,7 +766,7 @@ class LabServer:
             print(f"lab: compiled core ready in {warm_core():.1f} s", flush=True)
         except Exception:  # the sessions compile it themselves then
             traceback.print_exc()
-        clock = self.clock = FrameClock()
+        clock = self.clock = FrameClock(plot_hz=self.plot_hz)
         self.frames_dropped = 0
         #: since the last summary: the passes' wall seconds, the steps' wall seconds, the drawing's CPU seconds, passes
         self.loop_stats = np.zeros(4)
@@ -915,12 +917,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--first-seat", type=int, default=1, help="number of this process's first seat (deploy/launch.py: 1, 31, 61, ...)"
     )
+    ap.add_argument(
+        "--plot-hz",
+        type=float,
+        default=PLOT_HZ,
+        metavar="HZ",
+        help=f"plots redrawn at most HZ times a second a page (default {PLOT_HZ:g}; lower it for a slow classroom network)",
+    )
     args = ap.parse_args(argv)
     token = os.environ.get(TEACHER_TOKEN_ENV) or None
     if token is not None and not re.fullmatch(r"[A-Za-z0-9_-]{16,}", token):
         ap.error(f"{TEACHER_TOKEN_ENV}: at least 16 letters, digits, '-' or '_'")
     if args.first_seat < 1:
         ap.error(f"--first-seat {args.first_seat}: must be at least 1")
+    if not 1.0 <= args.plot_hz <= PLOT_HZ:
+        ap.error(f"--plot-hz {args.plot_hz:g}: must be 1..{PLOT_HZ:g}")
     if not 1 <= args.port <= 65535:
         ap.error(f"--port {args.port}: must be 1..65535")
     if args.max_sessions < 1:
@@ -934,7 +945,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    lab = LabServer(args.host, args.port, args.max_sessions, teacher_port, args.first_seat, token)
+    lab = LabServer(args.host, args.port, args.max_sessions, teacher_port, args.first_seat, token, args.plot_hz)
     lab.summary_every_s = args.summary_every
     host = {"127.0.0.1": "localhost", "0.0.0.0": network_address()}.get(args.host, args.host)
     port = lab.server.get_port()  # viser moves to the next free port when this one is taken
