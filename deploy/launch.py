@@ -32,13 +32,15 @@ import threading
 import time
 import urllib.parse
 import urllib.request
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import SimpleNamespace
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(REPO))
-from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher  # noqa: E402  (deploy/ is scripts, not a package)
+from lab.dashboard.app import network_address  # noqa: E402  (deploy/ is scripts, not a package)
+from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher, valid_token  # noqa: E402
 from lab.lessons import discover_lessons  # noqa: E402
 
 TEMPLATE = HERE / "nginx.conf.template"
@@ -126,39 +128,56 @@ class Cluster:
 
 class ClassTeacher(Teacher):
     """One teacher's page for several processes (``backends``: their teacher ports' base URLs,
-    one token): the rows are every process's seats, a notice or mystery goes to each process."""
+    one token): the rows are every process's seats, a notice or mystery goes to each process
+    (all at once; a process that does not answer is named on the page)."""
 
-    def __init__(self, backends: list[str], token: str, host: str, port: int, seats: int) -> None:
-        self.backends = backends
+    def __init__(self, backends: dict[str, str], token: str, host: str, port: int, seats: int) -> None:
+        #: backends: each process's name ("127.0.0.1:8101") -> its teacher port's base URL
+        self.names, self.backends = list(backends), list(backends.values())
+        self._pool = ThreadPoolExecutor(max_workers=max(len(backends), 1))
+        self._class_seed: int | None = None
         super().__init__(SimpleNamespace(seats=list, max_sessions=seats, lessons=discover_lessons()), host, port, token)
 
     def _ask(self, backend: str, path: str, form: dict | None = None):
-        """A GET (or, with ``form``, a POST) to one process's teacher page; None if it does not answer."""
+        """A GET of one process's seats (or, with ``form``, a POST to it); None if it does not answer."""
         query = urllib.parse.urlencode({"token": self.token, **(form or {})})
         try:
             if form is None:
-                with urllib.request.urlopen(f"{backend}{path}?{query}", timeout=5.0) as r:
+                with urllib.request.urlopen(f"{backend}{path}?{query}", timeout=3.0) as r:
                     return json.loads(r.read())
-            with urllib.request.urlopen(urllib.request.Request(f"{backend}{path}", data=query.encode()), timeout=10.0):
+            with urllib.request.urlopen(urllib.request.Request(f"{backend}{path}", data=query.encode()), timeout=5.0):
                 return True
         except (OSError, ValueError):
             return None
 
+    def _all(self, path: str, form: dict | None = None) -> list:
+        """Every backend's answer to the same request, asked at once (None where it did not answer)."""
+        return list(self._pool.map(lambda b: self._ask(b, path, form), self.backends))
+
     def seats(self) -> list[dict]:
-        rows = [row for b in self.backends for row in (self._ask(b, "/teacher/seats.json") or [])]
+        rows = [row for answer in self._all("/teacher/seats.json") for row in (answer or [])]
         return sorted(rows, key=lambda row: row["seat"])
 
-    def _notice(self, text: str) -> int:
-        n = len(self.seats())
-        for b in self.backends:
-            self._ask(b, "/teacher/notice", {"message": text})
-        return n
+    def _deliver(self, what: str, value) -> tuple[int, str]:
+        old = self._class_seed
+        if what != "notice":
+            self._class_seed = value  # None for "end"
+        seats = self._all("/teacher/seats.json")
+        form = {"message": value} if what == "notice" else {"seed": str(value) if what == "mystery" else "end"}
+        done = self._all(f"/teacher/{'notice' if what == 'notice' else 'mystery'}", form)
+        n, lost = 0, []
+        for name, rows, ok in zip(self.names, seats, done):
+            if rows is None or not ok:
+                lost.append(name)
+            elif what == "end":
+                n += sum(1 for r in rows if old is not None and r["settings"].get("mystery_seed") == old)
+            else:
+                n += len(rows)
+        return n, f" (no answer from {', '.join(lost)}: its seats got nothing)" if lost else ""
 
-    def _mystery(self, seed: int) -> int:
-        n = len(self.seats())
-        for b in self.backends:
-            self._ask(b, "/teacher/mystery", {"seed": str(seed) if seed >= 0 else "end"})
-        return n
+    def stop(self) -> None:
+        super().stop()
+        self._pool.shutdown(wait=False)
 
 
 def _free_port() -> int:
@@ -194,6 +213,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.first_seat < 1:
         ap.error(f"--first-seat {args.first_seat}: must be at least 1")
+    if not 0 <= args.teacher_port <= 65535:
+        ap.error(f"--teacher-port {args.teacher_port}: must be 0..65535")
+    given = os.environ.get(TEACHER_TOKEN_ENV)
+    if given and not valid_token(given):
+        ap.error(f"{TEACHER_TOKEN_ENV}: at least 16 letters, digits, '-' or '_'")
     if args.processes < 0 or (args.processes == 0 and not args.remote):
         ap.error(f"--processes {args.processes}: at least 1 (or 0 with --remote)")
     if not 1 <= args.backend_port <= 65535 - max(args.processes - 1, 0):
@@ -224,8 +248,8 @@ def main(argv: list[str] | None = None) -> int:
             wait_http(f"http://{near}:{tag.rsplit(':', 1)[1]}/", proc, 120.0, f"server.py on {tag}")
         upstreams = [f"{near}:{t.rsplit(':', 1)[1]}" for t, _ in local] + remotes
         if local:
-            backends = [f"http://{near}:{p}" for p in teacher_ports]
-            teacher = ClassTeacher(backends, token, near, args.teacher_port, args.processes * args.max_sessions)
+            backends = {tag: f"http://{near}:{p}" for (tag, _), p in zip(local, teacher_ports)}
+            teacher = ClassTeacher(backends, token, args.host, args.teacher_port, args.processes * args.max_sessions)
         if nginx is not None:
             prefix = Path(args.prefix) if args.prefix else Path(tempfile.mkdtemp(prefix="pneumatic-lab-nginx-"))
             (prefix / "tmp").mkdir(parents=True, exist_ok=True)
@@ -251,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"pneumatic-lab processes ready: {', '.join(upstreams)}; Ctrl-C stops them", flush=True)
         if teacher is not None:
-            where = "localhost" if near == "127.0.0.1" else near
+            where = {"127.0.0.1": "localhost", "0.0.0.0": network_address()}.get(args.host, args.host)
             print(f"teacher's page for its {len(local)} processes (keep this link to yourself): {teacher.url(where)}", flush=True)
         while all(p.poll() is None for _, p in cluster.procs):
             time.sleep(0.5)
@@ -260,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 0
-    except RuntimeError as e:
+    except (RuntimeError, OSError) as e:  # OSError: e.g. the teacher's port is taken
         print(f"deploy/launch.py: {e}", file=sys.stderr, flush=True)
         return 1
     finally:

@@ -7,7 +7,7 @@ import json
 import re
 import urllib.error
 import urllib.request
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from types import SimpleNamespace
 from urllib.parse import urlencode
 
@@ -45,12 +45,15 @@ class _Seat:
 
     def start_mystery(self, seed: int) -> None:
         self.mysteries.append(seed)
+        self.engine.settings = replace(self.engine.settings, mystery_seed=seed)
 
 
 @pytest.fixture()
 def teacher():
     seats = [_Seat(1), _Seat(2)]  # viser's client ids 40 and 41: tabs came and went before
-    lab = SimpleNamespace(seats=lambda: [(40 + k, s) for k, s in enumerate(seats)], max_sessions=12, lessons=discover_lessons())
+    lab = SimpleNamespace(
+        seats=lambda: [(40 + k, s) for k, s in enumerate(seats)], max_sessions=12, lessons=discover_lessons(), class_mystery=None
+    )
     t = Teacher(lab, "127.0.0.1", 0)
     yield t, seats
     t.stop()
@@ -116,6 +119,14 @@ def test_notice_and_mystery_reach_every_seat_only_with_the_token(teacher):
     assert _post(t, "mystery", token=t.token, seed="end") == 200  # (after the redirect)
     assert [s.mysteries[-1] for s in seats] == [-1, -1] and t.lab.class_mystery is None
     assert "mystery plant ended on 2 seats" in _get(t.url("127.0.0.1"))[1]
+    seats[0].start_mystery(5)  # a student's own mystery (the Diagnose tab): the teacher's End leaves it
+    _post(t, "mystery", token=t.token, seed="9")
+    seats[0].start_mystery(5)
+    _post(t, "mystery", token=t.token, seed="end")
+    assert [s.engine.settings.mystery_seed for s in seats] == [5, -1]
+    assert "ended on 1 seat" in _get(t.url("127.0.0.1"))[1]
+    top = seed_among(2**31 - 2, lesson5.mystery_effects)  # the form's largest seed: still a valid one
+    assert 0 <= top < 2**31 - 1 and draw_mystery(top).effect in lesson5.mystery_effects
 
 
 def test_the_lab_report_holds_settings_runs_lessons_and_the_diagnosis():

@@ -164,8 +164,9 @@ def test_a_huge_gain_diverges():
 def test_engines_stepped_together_equal_each_stepped_alone_and_a_divergence_stays_its_own():
     """advance_engines (a loop pass's group): one compiled call for several sessions' simulations,
     each its own number of ticks; records, display rows and force estimates equal each engine
-    stepped alone, bit for bit, past the end of a noise block; a diverging engine, or one that
-    fails otherwise, is returned with its error and the others go on."""
+    stepped alone, bit for bit, past the end of a noise block; a diverging engine, one that
+    fails otherwise, or one whose job breaks the group's call, is returned with its error and the
+    others go on (stepped once)."""
     modes = ("torque_sine", "trajectory", "hybrid_force")
     together, alone = ([Engine(Settings(mode=m)) for m in modes] for _ in range(2))
     bad, broken = Engine(DIVERGING), Engine()
@@ -174,11 +175,14 @@ def test_engines_stepped_together_equal_each_stepped_alone_and_a_divergence_stay
         raise RuntimeError("a bug in one session")
 
     broken.channels[1].begin = boom
+    odd = Engine()  # a job the compiled core cannot take: the group's one call fails, then each runs alone
+    odd.channels[0].begin = lambda n_ticks: ("not a job",)
     batch, diverged = TickBatch(), []
     for pass_ in range(220):
         plan = [(e, 20 + 7 * k) for k, e in enumerate(together)] + ([(bad, 25)] if not diverged else [])
-        failed = advance_engines(plan + [(broken, 20)] * (pass_ == 0), batch)
+        failed = advance_engines(plan + [(broken, 20)] * (pass_ == 0) + [(odd, 20)] * (pass_ == 1), batch)
         assert isinstance(failed.pop(broken, None), RuntimeError) == (pass_ == 0)
+        assert (failed.pop(odd, None) is not None) == (pass_ == 1)
         diverged += [(e, bad.t, err) for e, err in failed.items()]
         for (_, n), e in zip(plan, alone):
             e.advance(n)

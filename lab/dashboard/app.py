@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import signal
 import socket
 import sys
@@ -36,7 +35,7 @@ from lab.dashboard.lab_report import RunSnapshot, report_html, snapshot
 from lab.dashboard.lesson_panel import LessonPanel
 from lab.dashboard.render import LAG_S, PLOT_HZ, FrameClock, JointPoser, Pace, PressureBars, plot_rows, process_usage
 from lab.dashboard.settings import MODE_LABELS, MODES, OUTER_LABELS, PRESETS, RANGES, REBUILD, Settings, shown
-from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher
+from lab.dashboard.teacher import TEACHER_TOKEN_ENV, Teacher, valid_token
 from lab.diagnosis.model import plant_known
 from lab.errors import SimulationDiverged
 from lab.lessons import discover_lessons
@@ -83,10 +82,10 @@ class SessionView:
     """The page of one browser tab and its simulations."""
 
     def __init__(self, client: viser.ClientHandle, urdf: yourdfpy.URDF, lessons: list | None = None, seat: int = 1) -> None:
-        self.client, self.seat = client, seat  #: seat: this tab's number in the class, 1..max_sessions
+        self.client, self.seat = client, seat  #: seat: this tab's number in the class (LabServer's first_seat..)
         self.lessons_available = lessons if lessons is not None else []
         self.lock = threading.Lock()  #: the simulations: held while they step or are rebuilt
-        self.changes = threading.RLock()  #: one change of a whole run at a time (the page's callbacks, the teacher's thread)
+        self.changes = threading.RLock()  #: held by a lesson opening and the teacher's mystery: one at a time
         self.engine = Engine()
         self.paused = False
         self._credit = 0.0
@@ -715,7 +714,7 @@ class LabServer:
         cid = client.client_id
         with self._lock:
             seated = self._running and len(self.sessions) + len(self._seating) < self.max_sessions
-            if seated:  # the lowest seat number free: a class's seats stay 1..max_sessions as tabs come and go
+            if seated:  # the lowest seat number free: the seats stay first_seat.. as tabs come and go
                 taken = {v.seat for v in self.sessions.values()} | set(self._seating.values())
                 seat = self._seating[cid] = min(set(range(self.first_seat, self.first_seat + self.max_sessions)) - taken)
         if not seated:
@@ -737,11 +736,12 @@ class LabServer:
                 self._left.discard(cid)
                 if view is not None and not gone:
                     self.sessions[cid] = view
-                mystery = self.class_mystery
         if view is not None and gone:
             view.diagnose.close()
-        elif view is not None and mystery is not None:  # a tab opened (or reloaded) after the teacher started it
-            view.start_mystery(mystery)
+        elif view is not None:  # a tab opened (or reloaded) after the teacher started a mystery gets it
+            with view.changes:  # read now: the teacher's next change (its seats include this one) comes after
+                if self.class_mystery is not None:
+                    view.start_mystery(self.class_mystery)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -926,7 +926,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     token = os.environ.get(TEACHER_TOKEN_ENV) or None
-    if token is not None and not re.fullmatch(r"[A-Za-z0-9_-]{16,}", token):
+    if token is not None and not valid_token(token):
         ap.error(f"{TEACHER_TOKEN_ENV}: at least 16 letters, digits, '-' or '_'")
     if args.first_seat < 1:
         ap.error(f"--first-seat {args.first_seat}: must be at least 1")

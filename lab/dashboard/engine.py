@@ -121,11 +121,6 @@ class Channel:
             self.derived_values.extend(self.derived(shown)[:, None])
         self.last = rows[-1].copy()
 
-    def advance(self, n_ticks: int) -> None:
-        """``n_ticks`` ticks (compiled, without the GIL, unless the plant has a Python effect)."""
-        TickBatch().run(tuple(j for j in (self.begin(n_ticks),) if j is not None))
-        self.end(n_ticks)
-
     def display_array(self) -> np.ndarray:
         """The display rows (rows x columns): a view of the ring, not a copy."""
         return self.display.view()
@@ -313,10 +308,11 @@ class Engine:
 def advance_engines(plan: list[tuple[Engine, int]], batch: TickBatch) -> dict[Engine, Exception]:
     """Step each engine of ``plan`` its number of ticks, every channel's ticks in one call of the
     compiled core (``batch``, kept by the caller from pass to pass: see :class:`TickBatch`).
-    Returns the engines that failed, with the error (SimulationDiverged when a plant diverged):
-    their channels are all accounted for and the other engines go on."""
+    Returns the engines that failed, with the error (SimulationDiverged when a plant diverged);
+    the other engines go on. Should the one call itself fail (a job the compiled core cannot
+    take), each engine's jobs run on their own, so that only the engine at fault is returned."""
     failed: dict[Engine, Exception] = {}
-    todo, jobs = [], []
+    todo, jobs = [], {}
     for e, n in plan:
         try:
             begun = [(ch, ch.begin(n)) for ch in e.channels]
@@ -324,8 +320,16 @@ def advance_engines(plan: list[tuple[Engine, int]], batch: TickBatch) -> dict[En
             failed[e] = err
             continue
         todo += [(e, ch, n) for ch, _ in begun]
-        jobs += [job for _, job in begun if job is not None]
-    batch.run(tuple(jobs))
+        jobs[e] = tuple(job for _, job in begun if job is not None)
+    try:
+        batch.run(tuple(job for js in jobs.values() for job in js))
+    except Exception:
+        for e, js in jobs.items():
+            try:
+                TickBatch().run(js)
+            except Exception as err:
+                failed[e] = err
+    todo = [(e, ch, n) for e, ch, n in todo if e not in failed]
     for e, ch, n in todo:
         try:
             ch.end(n)

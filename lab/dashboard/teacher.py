@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import html
 import json
+import re
 import secrets
 import threading
 import time
@@ -20,12 +21,17 @@ from dataclasses import asdict
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from urllib.parse import parse_qs, urlsplit
 
-from lab.sim.mystery import draw_mystery, seed_among
+from lab.sim.mystery import SEEDS, draw_mystery, seed_among
 
 SAMPLE_S = 2.0  #: how often each seat's simulated time is sampled for its sim/real ratio
 MAX_NOTICE_CHARS = 500
 #: the environment variable that gives a process its teacher's token (deploy/launch.py: one for all)
 TEACHER_TOKEN_ENV = "LAB_TEACHER_TOKEN"
+
+
+def valid_token(token: str) -> bool:
+    """A token given by the environment: at least 16 URL-safe characters."""
+    return re.fullmatch(r"[A-Za-z0-9_-]{16,}", token) is not None
 
 
 class Teacher:
@@ -37,6 +43,7 @@ class Teacher:
         self._ratio: dict[int, float | None] = {}
         self._last: dict[int, tuple[float, float]] = {}
         self._running = True
+        self._sending = threading.Lock()  #: one notice or mystery at a time (the HTTP server is threaded)
         self.sent: tuple[str, str] | None = None  #: the last thing sent and its answer ("" for a notice), confirmed on the page
         handler = type("Handler", (_Handler,), {"teacher": self})
         self.http = ThreadingHTTPServer((host, port), handler)
@@ -82,7 +89,7 @@ class Teacher:
             ratio = self._ratio.get(cid)
             out.append(
                 {
-                    "seat": view.seat,  # the number its tab shows, 1..max_sessions
+                    "seat": view.seat,  # the number its tab shows
                     **summary,
                     "challenge": scores,
                     "mode": view.engine.settings.mode,
@@ -99,42 +106,46 @@ class Teacher:
 
     def broadcast(self, text: str) -> int:
         """Show ``text`` on every seat; returns how many seats got it."""
-        n = self._notice(text)
-        self.sent = (f"{time.strftime('%H:%M:%S')}: notice sent to {_seats(n)}: \u201c{text}\u201d", "")
+        with self._sending:
+            n, trouble = self._deliver("notice", text)
+            self.sent = (f"{time.strftime('%H:%M:%S')}: notice sent to {_seats(n)}{trouble}: \u201c{text}\u201d", "")
         return n
 
     def start_mystery(self, seed: int) -> int:
-        """The same hidden effect in every seat's plants; returns the seats. It is the first seed from
-        ``seed`` on that hides an effect lesson 5 can show (:func:`seed_among`): 0 would hide a delay."""
+        """The same hidden effect in every seat's plants, and in tabs that open later; returns the
+        seats. It is the first seed from ``seed`` on that hides an effect lesson 5 can show
+        (:func:`seed_among`): 0 would hide a delay."""
         effects = next((les.mystery_effects for les in self.lab.lessons if les.mystery_effects), ())
         used = seed_among(seed, effects) if effects else seed
-        n = self._mystery(used)
-        moved = "" if used == seed else f" (seed {seed} hides an effect lesson 5 cannot show, so the next that can)"
-        said = f"{time.strftime('%H:%M:%S')}: mystery seed {used} started on {_seats(n)}{moved}"
-        self.sent = (said, draw_mystery(used).reveal())
+        with self._sending:
+            n, trouble = self._deliver("mystery", used)
+            moved = "" if used == seed else f" (seed {seed} hides an effect lesson 5 cannot show, so the next that can)"
+            said = f"{time.strftime('%H:%M:%S')}: mystery seed {used} started on {_seats(n)}{trouble}{moved}"
+            self.sent = (said, draw_mystery(used).reveal())
         return n
-
-    def _notice(self, text: str) -> int:
-        """Deliver a notice to this process's seats; how many."""
-        views = [view for _, view in self.lab.seats()]
-        for view in views:
-            view.notice(text)
-        return len(views)
 
     def stop_mystery(self) -> int:
-        """End the class's mystery on every seat (tabs opened later get the plain plant); returns the seats."""
-        n = self._mystery(-1)
-        self.sent = (f"{time.strftime('%H:%M:%S')}: mystery plant ended on {_seats(n)}", "")
+        """End the class's mystery on the seats that run it (not a mystery a student started);
+        tabs opened later get the plain plant; returns the seats."""
+        with self._sending:
+            n, trouble = self._deliver("end", None)
+            self.sent = (f"{time.strftime('%H:%M:%S')}: the class's mystery plant ended on {_seats(n)}{trouble}", "")
         return n
 
-    def _mystery(self, seed: int) -> int:
-        """Start the mystery ``seed`` (already one lesson 5 can show; -1: none) on this process's seats
-        and on its tabs that open later; how many now."""
-        self.lab.class_mystery = seed if seed >= 0 else None
+    def _deliver(self, what: str, value) -> tuple[int, str]:
+        """Deliver a notice ("notice", its text), a mystery ("mystery", its seed) or its end ("end")
+        to this process's seats: (how many seats, "" or what went wrong)."""
         views = [view for _, view in self.lab.seats()]
+        if what == "notice":
+            for view in views:
+                view.notice(value)
+            return len(views), ""
+        old, self.lab.class_mystery = self.lab.class_mystery, value  # a tab connecting now reads it (LabServer._connect)
+        if what == "end":
+            views = [view for view in views if old is not None and view.engine.settings.mystery_seed == old]
         for view in views:
-            view.start_mystery(seed)
-        return len(views)
+            view.start_mystery(-1 if value is None else value)
+        return len(views), ""
 
     def page(self) -> str:
         e = html.escape
@@ -243,7 +254,7 @@ class _Handler(BaseHTTPRequestHandler):
             seed = form.get("seed", [""])[0].strip()
             if seed == "end":
                 self.teacher.stop_mystery()
-            elif not (seed.isdigit() and int(seed) < 2**31 - 1):
+            elif not (seed.isdigit() and int(seed) < SEEDS):
                 return self._send(400, f"<p>seed {html.escape(seed)!r}: a whole number 0..2147483646.</p>")
             else:
                 self.teacher.start_mystery(int(seed))

@@ -364,12 +364,12 @@ def _diagnose_runs(runs: list[RunData], params: RobotParams, say, baseline: Mode
     say("coverage: what the runs could show")
     skip = {t.effect for t in bundle.model.terms} | {e["effect"] for e in verdict["effects"]}
     verdict["not_exercised"], table, exercised = coverage_mod.coverage(bundle, skip)
-    # what the last round's test shows the runs could show: not "not exercised", too small to matter
+    # an effect coverage calls not exercised that the last round's test did see, too small to matter,
+    # is listed as that instead (always present, [] when none)
     small = _too_small(final, {e["effect"] for e in verdict["effects"]})
     small = [t for t in small if any(_same_effect(m, [t]) for m in verdict["not_exercised"])]
-    if small:
-        verdict["too_small"] = small
-        verdict["not_exercised"] = [m for m in verdict["not_exercised"] if not _same_effect(m, small)]
+    verdict["too_small"] = small
+    verdict["not_exercised"] = [m for m in verdict["not_exercised"] if not _same_effect(m, small)]
     say("where: bands and operating conditions")
     where = where_mod.locate(bundle, base, found=bool(steps))
     result = {

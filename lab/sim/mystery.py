@@ -46,11 +46,17 @@ def draw_mystery(seed: int, effects: tuple[str, ...] | None = None) -> Mystery:
     return Mystery(seed, effect, joint, EFFECTS[effect].draw(rng, joint))
 
 
+#: seeds are 0..SEEDS - 1 (the dashboard's ``mystery_seed`` range)
+SEEDS = 2**31 - 1
+
+
 def seed_among(seed: int, effects: tuple[str, ...]) -> int:
-    """The first seed from ``seed`` on whose mystery hides one of ``effects`` (a lesson that hides
-    only the effects its recordings can show takes the teacher's seed, or a random one, this way)."""
+    """The first seed from ``seed`` on (past the last seed, from 0) whose mystery hides one of
+    ``effects`` (a lesson that hides only the effects its recordings can show takes the teacher's
+    seed, or a random one, this way)."""
     if not set(effects) & set(mystery_effects()):
         raise ValueError(f"no mystery plant hides any of {effects}")
+    seed %= SEEDS
     while draw_mystery(seed).effect not in effects:
-        seed += 1
+        seed = (seed + 1) % SEEDS
     return seed
