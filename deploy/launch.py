@@ -45,6 +45,7 @@ from lab.lessons import discover_lessons  # noqa: E402
 
 TEMPLATE = HERE / "nginx.conf.template"
 NGINX_CANDIDATES = ("nginx", "/usr/sbin/nginx")
+MAX_RESTARTS = 5  #: a server.py that exits is started again this many times before the launcher gives up
 
 
 def find_nginx(given: str | None = None) -> str | None:
@@ -235,21 +236,26 @@ def main(argv: list[str] | None = None) -> int:
     token = os.environ.get(TEACHER_TOKEN_ENV) or secrets.token_urlsafe(18)
     teacher = None
     try:
-        local, teacher_ports = [], []
+        local, teacher_ports, commands = [], [], {}
         for k in range(args.processes):
             port, teacher_ports = args.backend_port + k, [*teacher_ports, _free_port()]
             cmd = [sys.executable, "-u", str(REPO / "server.py"), "--host", args.host, "--port", str(port)]
             cmd += ["--max-sessions", str(args.max_sessions), "--first-seat", str(args.first_seat + k * args.max_sessions)]
             cmd += ["--teacher-port", str(teacher_ports[-1]), *extra]
             tag = f"{args.host}:{port}"
+            commands[tag] = cmd
             local.append((tag, cluster.start(tag, cmd, cwd=REPO, env={**os.environ, TEACHER_TOKEN_ENV: token})))
         near = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
         for tag, proc in local:
             wait_http(f"http://{near}:{tag.rsplit(':', 1)[1]}/", proc, 120.0, f"server.py on {tag}")
         upstreams = [f"{near}:{t.rsplit(':', 1)[1]}" for t, _ in local] + remotes
+        listen = args.port if ":" in args.port else f"127.0.0.1:{args.port}"
+        # the teacher's page listens where the class does: on the network when nginx or the processes do
+        on_network = "0.0.0.0" in (args.host, listen.rsplit(":", 1)[0] if nginx is not None else "")
         if local:
             backends = {tag: f"http://{near}:{p}" for (tag, _), p in zip(local, teacher_ports)}
-            teacher = ClassTeacher(backends, token, args.host, args.teacher_port, args.processes * args.max_sessions)
+            teacher_host = "0.0.0.0" if on_network else args.host
+            teacher = ClassTeacher(backends, token, teacher_host, args.teacher_port, args.processes * args.max_sessions)
         if nginx is not None:
             prefix = Path(args.prefix) if args.prefix else Path(tempfile.mkdtemp(prefix="pneumatic-lab-nginx-"))
             (prefix / "tmp").mkdir(parents=True, exist_ok=True)
@@ -265,23 +271,37 @@ def main(argv: list[str] | None = None) -> int:
             front = cluster.start(
                 "nginx", [nginx, "-p", str(prefix), "-c", str(conf), "-e", str(prefix / "error.log"), "-g", "daemon off;"]
             )
-            listen = args.port if ":" in args.port else f"127.0.0.1:{args.port}"
             wait_http(f"http://{listen}/", front, 30.0, "nginx")
+            shown = listen.replace("0.0.0.0", network_address()).replace("127.0.0.1", "localhost")
             print(
-                f"pneumatic-lab for a class at http://{listen.replace('0.0.0.0', 'localhost')} : nginx ({conf}) in front of "
+                f"pneumatic-lab for a class at http://{shown} : nginx ({conf}) in front of "
                 f"{len(upstreams)} processes ({', '.join(upstreams)}), {args.max_sessions} seats each; Ctrl-C stops it",
                 flush=True,
             )
         else:
             print(f"pneumatic-lab processes ready: {', '.join(upstreams)}; Ctrl-C stops them", flush=True)
         if teacher is not None:
-            where = {"127.0.0.1": "localhost", "0.0.0.0": network_address()}.get(args.host, args.host)
+            where = network_address() if on_network else {"127.0.0.1": "localhost"}.get(args.host, args.host)
             print(f"teacher's page for its {len(local)} processes (keep this link to yourself): {teacher.url(where)}", flush=True)
-        while all(p.poll() is None for _, p in cluster.procs):
+        restarts = dict.fromkeys(commands, 0)
+        while True:
             time.sleep(0.5)
-        gone = [f"{t} (status {p.returncode})" for t, p in cluster.procs if p.poll() is not None]
-        print(f"stopping: {', '.join(gone)} exited", file=sys.stderr, flush=True)
-        return 1
+            for k, (tag, p) in enumerate(cluster.procs):
+                if p.poll() is None:
+                    continue
+                if tag not in commands or restarts[tag] >= MAX_RESTARTS:  # nginx itself, or a process that keeps dying
+                    print(f"stopping: {tag} exited (status {p.returncode})", file=sys.stderr, flush=True)
+                    return 1
+                restarts[tag] += 1
+                print(
+                    f"[{tag}] exited (status {p.returncode}): restarting it ({restarts[tag]} of {MAX_RESTARTS}); "
+                    "its students' tabs reconnect to a fresh session, the class goes on",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                cluster.procs.pop(k)
+                cluster.start(tag, commands[tag], cwd=REPO, env={**os.environ, TEACHER_TOKEN_ENV: token})
+                break
     except KeyboardInterrupt:
         return 0
     except (RuntimeError, OSError) as e:  # OSError: e.g. the teacher's port is taken

@@ -127,6 +127,18 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _pid_of(args: list[str]) -> int:
+    """The pid of the server.py whose command line contains ``args`` in a row (read from /proc)."""
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            parts = [a.decode() for a in cmdline.read_bytes().split(b"\0")]
+        except OSError:
+            continue
+        if any(parts[k : k + len(args)] == args for k in range(len(parts))) and any(a.endswith("server.py") for a in parts):
+            return int(cmdline.parent.name)
+    raise AssertionError(f"no process runs {' '.join(args)}")
+
+
 def _wait(predicate, timeout_s: float, what: str):
     t_end = time.monotonic() + timeout_s
     while not (v := predicate()):
@@ -210,6 +222,13 @@ def test_two_pages_land_on_different_processes_isolated(tmp_path):
         torque_b = b.uuid_of("GuiUplotMessage", title="Torque [N·m]: nonlinear (17) vs proportional")
         assert None not in (track, track_b, torque_b), "a plot title changed: the test must follow the page"
         assert any(m.get("uuid") == torque_b and "data" in m["updates"] for m in later if m["type"] == "GuiUpdateMessage")
+        # a process that dies is started again (the class goes on); the launcher says so
+        name = cluster.backends[1]
+        mark = len(cluster.lines)
+        os.kill(_pid_of(["--host", "127.0.0.1", "--port", name.rsplit(":", 1)[1]]), signal.SIGKILL)
+        cluster.wait_line(lambda ln: ln.startswith(f"[{name}] exited") and "restarting it" in ln, 20.0, "the restart", mark)
+        cluster.wait_line(lambda ln: ln.startswith(f"[{name}] lab: compiled core ready"), 120.0, "the process back", mark)
+        assert cluster.proc.poll() is None
     finally:
         for p in pages:
             p.close()

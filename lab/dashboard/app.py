@@ -950,7 +950,10 @@ def main(argv: list[str] | None = None) -> int:
     host = {"127.0.0.1": "localhost", "0.0.0.0": network_address()}.get(args.host, args.host)
     port = lab.server.get_port()  # viser moves to the next free port when this one is taken
     print(f"pneumatic-lab dashboard at http://{host}:{port} (bound to {args.host}); Ctrl-C stops it", flush=True)
-    print(f"teacher's page (keep this link to yourself): {lab.teacher.url(host)}", flush=True)
+    if token is None:
+        print(f"teacher's page (keep this link to yourself): {lab.teacher.url(host)}", flush=True)
+    else:  # started by deploy/launch.py, which prints the page of the whole class
+        print(f"this process's own teacher's page (its seats only): {lab.teacher.url(host)}", flush=True)
     try:
         while not stop.wait(1.0):
             pass

@@ -163,7 +163,9 @@ class Teacher:
         sent = ""
         if self.sent is not None:
             said, answer = self.sent
-            sent = f'<p id="sent" role="status" style="background:#e6f4e6;padding:.4em">Done, {e(said)}.</p>'
+            partly = "no answer from" in said  # a process of the class did not answer (deploy/launch.py)
+            colour, done = ("#fbe3c4", "Partly done") if partly else ("#e6f4e6", "Done")
+            sent = f'<p id="sent" role="status" style="background:{colour};padding:.4em">{done}, {e(said)}.</p>'
             if answer:
                 why = "for you: a seat shows it only when its student presses Reveal"
                 sent += f"<details><summary>The answer ({why})</summary>{e(answer)}</details>"
@@ -211,14 +213,17 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _send(self, code: int, body: str, kind: str = "text/html; charset=utf-8", headers: dict | None = None) -> None:
         data = body.encode()
-        self.send_response(code)
-        self.send_header("Content-Type", kind)
-        self.send_header("Content-Length", str(len(data)))
-        self.send_header("Cache-Control", "no-store")
-        for k, v in (headers or {}).items():
-            self.send_header(k, v)
-        self.end_headers()
-        self.wfile.write(data)
+        try:
+            self.send_response(code)
+            self.send_header("Content-Type", kind)
+            self.send_header("Content-Length", str(len(data)))
+            self.send_header("Cache-Control", "no-store")
+            for k, v in (headers or {}).items():
+                self.send_header(k, v)
+            self.end_headers()
+            self.wfile.write(data)
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the asker gave up (a class page's timeout): what it asked for was done
 
     def _refuse(self) -> None:
         self._send(403, "<p>Wrong or missing teacher token.</p>")
