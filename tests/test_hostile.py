@@ -120,7 +120,7 @@ def test_every_file_counts_whatever_its_name_and_the_recording_too(lab):
             put(browser, view, f"run{k}.CSV", csv)
         assert len(view.diagnose.runs()) == dp.MAX_RUNS and len(files_of(view)) == dp.MAX_RUNS
         # a refused upload's temporary file can satisfy put()'s wait before its notice arrives
-        _wait(lambda: len(notices(browser, "File refused")) >= 3, 10.0, "three refusals")
+        _wait(lambda: len(notices(browser, "File refused")) >= 3, 30.0, "three refusals")  # 10 s was short once in CI
         time.sleep(0.5)
         assert len(notices(browser, "File refused")) == 3
         for k in range(dp.MAX_SESSION_FILES):  # sidecars used not to count at all
