@@ -165,6 +165,35 @@ def test_a_tab_opened_after_the_teachers_mystery_gets_it(lab):
         assert view.engine.settings.mystery_seed == -1
 
 
+def test_a_page_viser_left_asleep_is_woken(lab, monkeypatch):
+    """viser 1.1's push can leave a page's message event set with its sender never woken (a race
+    between threads): the page then receives nothing again. The loop re-arms every page's event."""
+    import asyncio
+
+    from lab.dashboard import app
+
+    with session(lab) as (browser, view):
+        buffer = view.client._websock_connection.get_message_buffer()
+        event = buffer.message_event
+        stuck = threading.Event()
+
+        def leave_it_set_with_its_waiter_asleep():  # on the loop: the state the race leaves
+            if event._waiters and not event.is_set():
+                event._value = True
+                stuck.set()
+            else:
+                asyncio.get_running_loop().call_later(0.001, leave_it_set_with_its_waiter_asleep)
+
+        monkeypatch.setattr(app, "wake_stuck_sender", lambda client: None)
+        buffer.event_loop.call_soon_threadsafe(leave_it_set_with_its_waiter_asleep)
+        assert stuck.wait(5.0)
+        n = len(browser.messages())
+        time.sleep(2.5)
+        assert len(browser.messages()) == n, "the stuck state did not stall the page: the test reproduces nothing"
+        monkeypatch.undo()  # the loop's re-arming again
+        _wait(lambda: len(browser.messages()) > n + 10, 2 * app.WAKE_EVERY_S + 3.0, "the page's frames again")
+
+
 def _bare_panel(folder: str):
     """A DiagnosePanel without a page: its files in ``folder``, refusals collected."""
     panel = dp.DiagnosePanel.__new__(dp.DiagnosePanel)

@@ -641,14 +641,43 @@ def warm_core() -> float:
     return time.perf_counter() - t0
 
 
+WAKE_EVERY_S = 1.0  #: how often the loop re-arms every page's sender (wake_stuck_sender)
+
+
+def wake_stuck_sender(client: viser.ClientHandle) -> None:
+    """Wake a page's sender that viser 1.1 left asleep for good.
+
+    ``AsyncMessageBuffer.push`` sets the buffer's ``asyncio.Event`` from the pushing thread; when
+    that races with the event loop ("deque mutated during iteration", :func:`viser_race_dropped`;
+    an upload's or a callback's thread can hit it too) the event is left set while its waiter, the
+    page's sender, was never woken, and every later ``set`` does nothing (an Event wakes its
+    waiters only going from unset to set): the page receives nothing again (CI saw a page's
+    notices stop; a 30-session benchmark one page's plots for its whole minute). Re-arming a set
+    event on its own loop wakes such a sender; one that was merely busy is woken once for nothing.
+    """
+    buffer = client._websock_connection.get_message_buffer()  # viser's private API: no public one
+    event = buffer.message_event
+
+    def rearm() -> None:
+        if event.is_set():
+            event.clear()
+            event.set()
+
+    try:
+        buffer.event_loop.call_soon_threadsafe(rearm)
+    except RuntimeError:  # the page's loop is closed: nothing to wake
+        pass
+
+
 def viser_race_dropped(view, plots: bool) -> bool:
     """Render one session's frame; True if viser's known cross-thread race dropped it.
 
     viser 1.1 sets its message buffer's ``asyncio.Event`` from the calling thread as well as from
     its event loop (``AsyncMessageBuffer.push``); when the loop thread is adding or removing a
     waiter at that instant, ``Event.set`` raises "deque mutated during iteration". The message
-    itself is already queued and the next frame goes out, so the frame is counted, not reported.
-    Any other failure is printed and the server goes on.
+    itself is already queued, so the frame is counted, not reported; but the event is then left
+    set with the page's sender still asleep, which :func:`wake_stuck_sender` (the loop calls it
+    every WAKE_EVERY_S) undoes. Any other failure is printed and the server goes on.
     """
     try:
         view.render(plots)
@@ -772,6 +801,7 @@ class LabServer:
         self.loop_stats = np.zeros(4)
         last = time.perf_counter()
         usage_at = (last, *process_usage())  # (wall, CPU s, RSS MB) at the last summary
+        woken = last  # when the pages' senders were last re-armed (wake_stuck_sender)
         while self._running:
             now = time.perf_counter()
             dt, last = now - last, now
@@ -799,6 +829,10 @@ class LabServer:
             clock.account(stepped if busy <= LAG_S else busy, dt)
             if now - usage_at[0] >= self.summary_every_s:
                 usage_at = self._summary(sessions, usage_at)
+            if now - woken >= WAKE_EVERY_S:
+                woken = now
+                for view in views:
+                    wake_stuck_sender(view.client)
             time.sleep(max(0.0, STEP_PERIOD_S - busy))
 
     def _step_group(self, views: list[SessionView], batch: TickBatch, dt: float) -> float:
