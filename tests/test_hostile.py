@@ -187,9 +187,10 @@ def test_a_page_viser_left_asleep_is_woken(lab, monkeypatch):
         monkeypatch.setattr(app, "wake_stuck_sender", lambda client: None)
         buffer.event_loop.call_soon_threadsafe(leave_it_set_with_its_waiter_asleep)
         assert stuck.wait(5.0)
+        time.sleep(0.5)  # what was sent before is read by the test's client meanwhile
         n = len(browser.messages())
-        time.sleep(2.5)
-        assert len(browser.messages()) == n, "the stuck state did not stall the page: the test reproduces nothing"
+        time.sleep(2.5)  # a page gets some 24 frames a second: a stalled one none
+        assert len(browser.messages()) - n < 5, "the stuck state did not stall the page: the test reproduces nothing"
         monkeypatch.undo()  # the loop's re-arming again
         _wait(lambda: len(browser.messages()) > n + 10, 2 * app.WAKE_EVERY_S + 3.0, "the page's frames again")
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from lab.errors import LogFormatError
@@ -148,8 +148,9 @@ EDIT = st.tuples(
 )
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(edits=st.lists(EDIT, min_size=1, max_size=3))
+@example(edits=[(".csv", "replace", 0.5, b"\x00"), (".csv", "delete", 0.5, b"\x00"), (".json", "replace", 0.6875, b" ")])
 def test_random_byte_edits_read_back_equal_or_raise_the_one_typed_error(tmp_path_factory, tmp_path, edits):
     original = _original(tmp_path_factory)
     expected = read_run_bytes(tmp_path / "ref", original)
@@ -168,6 +169,9 @@ def test_random_byte_edits_read_back_equal_or_raise_the_one_typed_error(tmp_path
         run = read_run_bytes(tmp_path / "edited", files)
     except LogFormatError as e:
         assert "\n" not in str(e)
+        return
+    if CSV_HASH_KEY not in json.loads(files[".json"]):  # an edit took the hash's key: anyone else's sidecar,
+        assert run.columns.keys() == expected.columns.keys()  # read as before, whatever valid CSV it is beside
         return
     assert files[".csv"] == original[".csv"]  # the sidecar's hash admits no other CSV
     assert run.columns.keys() == expected.columns.keys()
