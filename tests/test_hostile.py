@@ -157,8 +157,12 @@ def test_a_tab_opened_after_the_teachers_mystery_gets_it(lab):
     lab.class_mystery = 9
     try:
         with session(lab) as (browser, view):
-            _wait(lambda: view.engine.settings.mystery_seed == 9, 10.0, "the class's mystery")
-            assert "The teacher started a mystery plant" in view.diagnose.mystery_text.content
+            _wait(  # the seed is set, then the text is written (on the connecting thread): wait for both
+                lambda: view.engine.settings.mystery_seed == 9
+                and "The teacher started a mystery plant" in view.diagnose.mystery_text.content,
+                10.0,
+                "the class's mystery",
+            )
     finally:
         lab.class_mystery = None
     with session(lab) as (browser, view):
